@@ -1,0 +1,138 @@
+"""Joint maximum likelihood of position and heading from beacons with known coordinates.
+
+When the beacons announce their global coordinates ``b_j`` (after their mutual survey), the
+robot's receivers at ``q_i = p + R(psi) l_i`` see ranges ``d_ij = |b_j - q_i|``. The centre
+ranges over the beacons' long baseline fix the position; the perimeter receivers fix the
+heading. With ranges ``d_hat`` inverted from the mean readings, the weighted least squares
+
+    theta* = argmin sum_ij w_ij (d_hat_ij - d_ij(theta))^2,   w_ij = I_d(d_ij, K_ij)
+
+(``I_d`` the Fisher information of a range, :meth:`range_information`) is the maximum-likelihood
+estimate to first order in the noise. It is solved by Gauss-Newton with Levenberg-Marquardt
+damping from a closed-form start; the covariance is the inverse Fisher information
+``(J^T W J)^-1`` at the solution.
+
+The planar option (default) holds z at ``height`` (ground robots in the beacons' plane) and
+estimates ``(x, y, psi)``; without it z is estimated too, which needs beacons or receivers off
+the robot's plane (a coplanar scene leaves z's sign ambiguous and its information zero).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..geometry import rotation_z
+from .base import BEACON_ROLES, Fix, Measurement, beacon_ranges
+
+METHOD = "surveyed"
+MAX_ITERATIONS = 50
+STEP_TOLERANCE = 1e-12
+
+
+def _predict(theta: np.ndarray, planar_z: float | None, layout_xyz: np.ndarray, beacons: np.ndarray):
+    """Predicted ranges (m, 3) and their Jacobian (m, 3, n_params) at ``theta``."""
+    if planar_z is None:
+        p, psi = theta[:3], theta[3]
+    else:
+        p, psi = np.array([theta[0], theta[1], planar_z]), theta[2]
+    rot = rotation_z(psi)
+    q = p + layout_xyz @ rot.T  # receivers in the global frame, (m, 3)
+    diff = q[:, None, :] - beacons[None, :, :]  # (m, 3 beacons, 3)
+    d = np.linalg.norm(diff, axis=-1)
+    unit = diff / d[..., None]
+    drot = np.array([[-np.sin(psi), -np.cos(psi), 0.0], [np.cos(psi), -np.sin(psi), 0.0], [0.0, 0.0, 0.0]])
+    dq_dpsi = layout_xyz @ drot.T  # (m, 3)
+    d_psi = np.einsum("mbk,mk->mb", unit, dq_dpsi)
+    n_pos = 3 if planar_z is None else 2
+    jac = np.concatenate([unit[..., :n_pos], d_psi[..., None]], axis=-1)
+    return d, jac
+
+
+def _initial_guess(ranges: dict[str, np.ndarray], centre: int, beacons: np.ndarray, planar_z, layout_xyz, d_hat, w):
+    """Closed-form start: linear trilateration of the centre ranges, then the best of 16 headings."""
+    dc = np.array([ranges[role][centre] for role in BEACON_ROLES])
+    # |p - b_j|^2 = dc_j^2; subtracting the equation of A linearizes it in p.
+    a_mat = 2.0 * (beacons[1:, :2] - beacons[0, :2])
+    z = 0.0 if planar_z is None else planar_z
+    rhs = (
+        dc[0] ** 2 - dc[1:] ** 2
+        + np.sum(beacons[1:, :2] ** 2, axis=1) - np.sum(beacons[0, :2] ** 2)
+        + (beacons[1:, 2] - z) ** 2 - (beacons[0, 2] - z) ** 2
+    )
+    xy = np.linalg.lstsq(a_mat, rhs, rcond=None)[0]
+    best = None
+    for psi in np.linspace(-np.pi, np.pi, 16, endpoint=False):
+        theta = np.array([xy[0], xy[1], psi]) if planar_z is not None else np.array([xy[0], xy[1], z, psi])
+        d, _ = _predict(theta, planar_z, layout_xyz, beacons)
+        cost = float(np.sum(w * (d_hat - d) ** 2))
+        if best is None or cost < best[0]:
+            best = (cost, theta)
+    return best[1]
+
+
+def estimate(measurement: Measurement, planar: bool = True, height: float = 0.0) -> Fix:
+    """Global pose with covariance from beacons that announced their global coordinates."""
+    ranges = beacon_ranges(METHOD, measurement)
+    if isinstance(ranges, Fix):
+        return ranges
+    coords = [measurement.observations[role].coordinates for role in BEACON_ROLES]
+    if any(c is None for c in coords):
+        return Fix.failed(METHOD, "beacon-coordinates-unknown")
+    beacons = np.array(coords, dtype=float)
+    if not np.all(np.isfinite(beacons)):
+        return Fix.failed(METHOD, "reading-not-finite", "announced beacon coordinates are not finite")
+    layout = measurement.layout
+    at_origin = np.flatnonzero(np.all(layout.positions == 0.0, axis=1))
+    centre = int(at_origin[0]) if len(at_origin) else int(np.argmin(np.linalg.norm(layout.positions, axis=1)))
+    planar_z = height if planar else None
+    d_hat = np.stack([ranges[role] for role in BEACON_ROLES], axis=1)  # (m, 3)
+    counts = np.stack([measurement.observations[role].count for role in BEACON_ROLES], axis=1)
+    w = measurement.model.range_information(d_hat, counts)
+
+    theta = _initial_guess(ranges, centre, beacons, planar_z, layout.positions, d_hat, w)
+    damping = 1e-3
+    d, jac = _predict(theta, planar_z, layout.positions, beacons)
+    cost = float(np.sum(w * (d_hat - d) ** 2))
+    converged = False
+    for _ in range(MAX_ITERATIONS):
+        w = measurement.model.range_information(d, counts)
+        jw = (jac * w[..., None]).reshape(-1, jac.shape[-1])
+        normal = jw.T @ jac.reshape(-1, jac.shape[-1])
+        grad = jw.T @ (d_hat - d).ravel()
+        step = np.linalg.solve(normal + damping * np.diag(np.diag(normal)), grad)
+        trial = theta + step
+        d_t, jac_t = _predict(trial, planar_z, layout.positions, beacons)
+        cost_t = float(np.sum(w * (d_hat - d_t) ** 2))
+        if cost_t <= cost:
+            theta, d, jac, cost = trial, d_t, jac_t, cost_t
+            damping = max(damping / 10.0, 1e-12)
+            if np.max(np.abs(step)) < STEP_TOLERANCE * (1.0 + np.max(np.abs(theta))):
+                converged = True
+                break
+        else:
+            damping *= 10.0
+            if damping > 1e12:
+                converged = True  # no descent direction left: at a minimum to machine precision
+                break
+    if not converged and not np.all(np.isfinite(theta)):
+        return Fix.failed(METHOD, "not-converged")
+
+    w = measurement.model.range_information(d, counts)
+    flat = jac.reshape(-1, jac.shape[-1])
+    information = (flat * w.ravel()[:, None]).T @ flat
+    try:
+        cov_params = np.linalg.inv(information)
+    except np.linalg.LinAlgError:
+        return Fix.failed(METHOD, "layout-unsupported", "the Fisher information is singular")
+    covariance = np.zeros((4, 4))
+    keep = [0, 1, 3] if planar else [0, 1, 2, 3]
+    covariance[np.ix_(keep, keep)] = cov_params
+    if planar:
+        position = np.array([theta[0], theta[1], height])
+        heading = float(theta[2])
+    else:
+        position, heading = theta[:3].copy(), float(theta[3])
+    heading = float((heading + np.pi) % (2 * np.pi) - np.pi)
+    if not (np.all(np.isfinite(position)) and np.isfinite(heading) and np.all(np.isfinite(covariance))):
+        return Fix.failed(METHOD, "not-converged")
+    return Fix(method=METHOD, position=position, heading=heading, covariance=covariance)

@@ -1,0 +1,103 @@
+"""Scoring fixes against ground truth (done outside the robots, which never see truth)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .messages import PoseReport
+
+
+@dataclass(frozen=True)
+class FixRecord:
+    """One fix next to the truth at its tick, global frame; the unit of every summary."""
+
+    robot: str
+    tick: int
+    index: int
+    sim_time_s: float
+    method: str
+    truth: tuple[float, float, float]
+    truth_heading_rad: float
+    estimate: tuple[float, float, float] | None
+    heading_rad: float | None
+    error_m: float | None
+    heading_error_rad: float | None
+    reason: str | None
+    covariance: tuple[tuple[float, ...], ...] | None = None
+
+    def to_dict(self) -> dict:
+        """Plain data for JSON (``summary["fixes"]`` format)."""
+        return {
+            "robot": self.robot,
+            "tick": self.tick,
+            "index": self.index,
+            "sim_time_s": self.sim_time_s,
+            "method": self.method,
+            "truth": list(self.truth),
+            "truth_heading_rad": self.truth_heading_rad,
+            "estimate": None if self.estimate is None else list(self.estimate),
+            "heading_rad": self.heading_rad,
+            "error_m": self.error_m,
+            "heading_error_rad": self.heading_error_rad,
+            "reason": self.reason,
+            "covariance": None if self.covariance is None else [list(r) for r in self.covariance],
+        }
+
+
+def score(pose: PoseReport, truth: np.ndarray, dt_s: float) -> FixRecord:
+    """Compare a published fix with the robot's true global pose ``(x, y, z, heading)``."""
+    fix = pose.fix
+    truth = np.asarray(truth, dtype=float)
+    estimate = heading = error = heading_error = covariance = None
+    if fix.ok:
+        estimate = tuple(float(v) for v in fix.position)
+        heading = float(fix.heading)
+        error = float(np.linalg.norm(fix.position - truth[:3]))
+        heading_error = float(np.remainder(heading - truth[3] + np.pi, 2 * np.pi) - np.pi)
+        if fix.covariance is not None:
+            covariance = tuple(tuple(float(v) for v in row) for row in fix.covariance)
+    return FixRecord(
+        robot=pose.robot,
+        tick=pose.tick,
+        index=pose.index,
+        sim_time_s=pose.tick * dt_s,
+        method=fix.method,
+        truth=tuple(float(v) for v in truth[:3]),
+        truth_heading_rad=float(truth[3]),
+        estimate=estimate,
+        heading_rad=heading,
+        error_m=error,
+        heading_error_rad=heading_error,
+        reason=fix.reason,
+        covariance=covariance,
+    )
+
+
+def per_robot_table(records: list[FixRecord]) -> list[dict]:
+    """Per robot: fixes, failed fixes, mean and max position error (metres)."""
+    rows = []
+    for robot in sorted({r.robot for r in records}):
+        mine = [r for r in records if r.robot == robot]
+        errors = [r.error_m for r in mine if r.error_m is not None]
+        rows.append(
+            {
+                "robot": robot,
+                "fixes": len(mine),
+                "failed": len(mine) - len(errors),
+                "mean_error_m": float(np.mean(errors)) if errors else None,
+                "max_error_m": float(np.max(errors)) if errors else None,
+            }
+        )
+    return rows
+
+
+def format_table(rows: list[dict]) -> str:
+    """The per-robot table as aligned text."""
+    lines = [f"{'robot':<10} {'fixes':>5} {'failed':>6} {'mean err m':>10} {'max err m':>9}"]
+    for row in rows:
+        mean = "-" if row["mean_error_m"] is None else f"{row['mean_error_m']:.3f}"
+        worst = "-" if row["max_error_m"] is None else f"{row['max_error_m']:.3f}"
+        lines.append(f"{row['robot']:<10} {row['fixes']:>5} {row['failed']:>6} {mean:>10} {worst:>9}")
+    return "\n".join(lines)

@@ -1,0 +1,110 @@
+"""The messages between robots and the medium, as plain frozen dataclasses.
+
+Per tick ``k`` the medium sends each robot an :class:`Inbox` (what its radio heard during tick
+``k - 1`` and its odometry), and the robot answers with a :class:`Report` (what it transmits,
+which channel it listens to and how it moves during tick ``k``). A robot's :class:`Fix` goes out
+on its own pose key. :class:`RobotSpec` is all a robot program is told about the scenario: no
+pose, no other robot's position.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .config import AgentConfig, BeaconsConfig, ChatterConfig, RadioConfig
+from .estimators import Fix
+from .geometry import Layout
+
+#: ``Inbox.channel`` / ``Report.channel`` of a robot whose radio listens to nothing.
+RADIO_OFF = -1
+
+
+@dataclass(frozen=True)
+class Burst:
+    """Packets a robot sends on one channel during one tick, one per slot in ``slots``.
+
+    ``kind`` is ``"beacon"`` (then ``role`` is ``"A"``, ``"B"`` or ``"C"`` and ``coordinates``
+    the beacon's global position when it knows it) or ``"chatter"``.
+    """
+
+    channel: int
+    slots: tuple[int, ...]
+    kind: str = "beacon"
+    role: str = ""
+    coordinates: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True)
+class Report:
+    """A robot's answer for tick ``tick``: its actions during that tick.
+
+    ``command`` is ``(v, omega)`` in m/s and rad/s; ``fixes`` counts the fixes it has made;
+    ``done`` says it has finished its protocol.
+    """
+
+    robot: str
+    tick: int
+    channel: int = RADIO_OFF
+    bursts: tuple[Burst, ...] = ()
+    command: tuple[float, float] = (0.0, 0.0)
+    fixes: int = 0
+    done: bool = False
+
+
+@dataclass(frozen=True)
+class Inbox:
+    """What a robot's radio and odometry gave it for the tick before ``tick``.
+
+    Packet ``i`` came from ``sender[i]`` (``role[i]`` is its beacon role or ``""``) and read
+    ``readings[i, j]`` at receiver ``j`` of the robot's layout; ``coordinates`` holds the global
+    coordinates beacons announced in those packets. ``odometry`` is the noisy
+    ``(distance m, heading change rad)`` the robot's wheels measured.
+    """
+
+    tick: int
+    channel: int = RADIO_OFF
+    sender: tuple[str, ...] = ()
+    role: tuple[str, ...] = ()
+    readings: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    coordinates: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    odometry: tuple[float, float] = (0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """What a robot program is told: its identity, radio, receivers and protocol.
+
+    Built by :func:`swarm.protocol.robot_spec`; it holds no ground truth.
+    """
+
+    id: str
+    role: str
+    receiver_names: tuple[str, ...]
+    receiver_positions: tuple[tuple[float, float, float], ...]
+    seed: int
+    dt_s: float
+    slots_per_tick: int
+    channels: tuple[int, ...]
+    beacon_channels: dict[str, int]
+    radio: RadioConfig
+    beacons: BeaconsConfig
+    agent: AgentConfig
+    chatter: ChatterConfig
+    channel: int | None = None
+
+    @property
+    def layout(self) -> Layout:
+        """The robot's receiver layout."""
+        return Layout(self.receiver_names, self.receiver_positions)
+
+
+@dataclass(frozen=True)
+class PoseReport:
+    """A fix as a robot publishes it: which fix, at which tick, and the estimate."""
+
+    robot: str
+    tick: int
+    index: int
+    fix: Fix

@@ -1,0 +1,254 @@
+"""Robot programs: pure state machines stepped once per tick, identical in every runtime.
+
+``program.step(inbox) -> (report, fix_or_None)``. The batch simulator calls it in a loop; the
+robot process calls it on each Inbox that arrives over Zenoh. Nothing here reads a clock, a
+global or a socket, and every random choice comes from a counter-based stream keyed by the
+robot and the tick, so the same inboxes give the same reports and fixes anywhere.
+
+Agent protocol (the paper's): stand still; for each beacon A, B, C in turn tune the radio to its
+channel and average ``K`` packets per receiver; compute a fix; move; repeat ``fixes`` times.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .config import BEACON_ROLE_NAMES, Scenario, signal_model
+from .estimators import BEACON_ROLES, BeaconObservation, Fix, Measurement, get_estimator
+from .messages import RADIO_OFF, Burst, Inbox, PoseReport, Report, RobotSpec
+from .rng import Stream, name_key
+
+
+def robot_spec(scenario: Scenario, robot_id: str) -> RobotSpec:
+    """What robot ``robot_id`` is told about ``scenario`` (no positions of anyone)."""
+    robot = scenario.robot(robot_id)
+    layout = scenario.layout_of(robot)
+    return RobotSpec(
+        id=robot.id,
+        role=robot.role,
+        receiver_names=layout.names,
+        receiver_positions=tuple(tuple(float(v) for v in p) for p in layout.positions),
+        seed=scenario.seed,
+        dt_s=scenario.dt_s,
+        slots_per_tick=scenario.slots_per_tick,
+        channels=scenario.channels,
+        beacon_channels=scenario.beacon_channels,
+        radio=scenario.radio,
+        beacons=scenario.beacons,
+        agent=scenario.agent,
+        chatter=scenario.chatter,
+        channel=robot.channel,
+    )
+
+
+@dataclass(frozen=True)
+class Step:
+    """What one tick of a program produced."""
+
+    report: Report
+    pose: PoseReport | None = None
+
+
+def packets_in_tick(rate_hz: float, dt_s: float, tick: int) -> int:
+    """Packets sent in tick ``tick`` at ``rate_hz``: ``floor((k+1) r dt) - floor(k r dt)``."""
+    per_tick = rate_hz * dt_s
+    # The small guard keeps exact rates (1000 Hz x 10 ms) exact under float rounding.
+    return math.floor((tick + 1) * per_tick + 1e-9) - math.floor(tick * per_tick + 1e-9)
+
+
+class BeaconProgram:
+    """A beacon stands still and transmits its role on its own channel every tick."""
+
+    def __init__(self, spec: RobotSpec) -> None:
+        if spec.role not in BEACON_ROLE_NAMES or spec.channel is None:
+            raise ValueError(f"{spec.id}: a beacon needs a beacon role and a channel")
+        self.spec = spec
+        self.role = spec.role[-1]
+        self.coordinates: tuple[float, float, float] | None = None
+
+    @property
+    def done(self) -> bool:
+        """Beacons serve until the run ends."""
+        return True
+
+    def step(self, inbox: Inbox) -> Step:
+        """Transmit this tick's packets on the beacon channel."""
+        n = packets_in_tick(self.spec.beacons.packet_rate_hz, self.spec.dt_s, inbox.tick)
+        bursts = (Burst(self.spec.channel, tuple(range(n)), "beacon", self.role, self.coordinates),) if n else ()
+        return Step(Report(self.spec.id, inbox.tick, RADIO_OFF, bursts, done=True))
+
+
+@dataclass
+class _Accumulator:
+    """Running sum and count of finite readings per receiver."""
+
+    total: np.ndarray
+    count: np.ndarray
+    coordinates: tuple[float, float, float] | None = None
+
+    @classmethod
+    def empty(cls, receivers: int) -> "_Accumulator":
+        return cls(np.zeros(receivers), np.zeros(receivers, dtype=np.int64))
+
+    def observation(self) -> BeaconObservation:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = np.where(self.count > 0, self.total / np.maximum(self.count, 1), np.nan)
+        coords = None if self.coordinates is None else np.array(self.coordinates, dtype=float)
+        return BeaconObservation(mean=mean, count=self.count.copy(), coordinates=coords)
+
+
+@dataclass
+class AgentState:
+    """Everything an agent remembers between ticks."""
+
+    phase: str = "measure"  # "measure" | "move" | "done"
+    target: int = 0  # index into BEACON_ROLES while measuring
+    fixes: int = 0
+    accumulators: dict[str, _Accumulator] = field(default_factory=dict)
+    plan: list[tuple[float, float, int]] = field(default_factory=list)  # (v, omega, ticks) segments
+    last_fix: Fix | None = None
+    rejected_readings: int = 0
+
+
+class AgentProgram:
+    """An agent runs the paper's protocol: tune, collect, fix, move."""
+
+    def __init__(self, spec: RobotSpec) -> None:
+        if spec.role != "agent":
+            raise ValueError(f"{spec.id}: not an agent")
+        self.spec = spec
+        self.layout = spec.layout
+        self.model = signal_model(spec.radio)
+        self.estimator = get_estimator(spec.agent.localizer)
+        self.state = AgentState(accumulators={r: _Accumulator.empty(self.layout.size) for r in BEACON_ROLES})
+        self._key = name_key(spec.id)
+        self._motion = Stream(spec.seed, "motion")
+        self._chatter = Stream(spec.seed, "chatter")
+
+    @property
+    def done(self) -> bool:
+        """True once the agent has made all its fixes."""
+        return self.state.phase == "done"
+
+    def step(self, inbox: Inbox) -> Step:
+        """Consume one tick's readings; decide this tick's channel, motion and transmissions."""
+        state, pose = self.state, None
+        if state.phase == "measure":
+            self._collect(inbox)
+            acc = state.accumulators[BEACON_ROLES[state.target]]
+            if acc.count.min() >= self.spec.agent.packets_per_source:
+                state.target += 1
+                if state.target == len(BEACON_ROLES):
+                    pose = self._fix(inbox.tick)
+        command = (0.0, 0.0)
+        if state.phase == "move":
+            command = self._next_command()
+        channel = self.spec.beacon_channels[BEACON_ROLES[state.target]] if state.phase == "measure" else RADIO_OFF
+        report = Report(
+            self.spec.id, inbox.tick, channel, self._chatter_bursts(inbox.tick), command, state.fixes, self.done
+        )
+        return Step(report, pose)
+
+    def _collect(self, inbox: Inbox) -> None:
+        role = BEACON_ROLES[self.state.target]
+        if inbox.channel != self.spec.beacon_channels[role] or not inbox.role:
+            return
+        mine = np.array([r == role for r in inbox.role])
+        if not mine.any():
+            return
+        block = np.asarray(inbox.readings, dtype=float)[mine]
+        if block.ndim != 2 or block.shape[1] != self.layout.size:
+            self.state.rejected_readings += int(mine.sum())
+            return
+        finite = np.isfinite(block)
+        acc = self.state.accumulators[role]
+        acc.total += np.where(finite, block, 0.0).sum(axis=0)
+        acc.count += finite.sum(axis=0)
+        self.state.rejected_readings += int((~finite).sum())
+        if role in inbox.coordinates:
+            acc.coordinates = inbox.coordinates[role]
+
+    def _fix(self, tick: int) -> PoseReport:
+        state = self.state
+        measurement = Measurement(
+            layout=self.layout,
+            model=self.model,
+            observations={r: state.accumulators[r].observation() for r in BEACON_ROLES},
+            min_packets=self.spec.agent.packets_per_source,
+        )
+        fix = self.estimator(measurement, planar=self.spec.agent.planar)
+        report = PoseReport(self.spec.id, tick, state.fixes, fix)
+        state.fixes += 1
+        state.last_fix = fix
+        state.accumulators = {r: _Accumulator.empty(self.layout.size) for r in BEACON_ROLES}
+        state.target = 0
+        if state.fixes >= self.spec.agent.fixes:
+            state.phase = "done"
+        else:
+            state.plan = self._plan_motion(fix, state.fixes)
+            state.phase = "move" if state.plan else "measure"
+        return report
+
+    def _plan_motion(self, fix: Fix, fix_index: int) -> list[tuple[float, float, int]]:
+        """Segments ``(v, omega, ticks)`` to drive after fix number ``fix_index``."""
+        motion, dt = self.spec.agent.motion, self.spec.dt_s
+        if motion.mode == "static":
+            return []
+        if motion.mode == "line":
+            if fix_index % motion.fixes_per_stop:
+                return []
+            return _segments(0.0, motion.step_m, motion, dt)
+        u = self._motion.uniform(self._key, fix_index, np.arange(3))
+        if fix.ok:
+            xmin, ymin, xmax, ymax = motion.arena
+            target = np.array([xmin + u[0] * (xmax - xmin), ymin + u[1] * (ymax - ymin)])
+            delta = target - fix.position[:2]
+            turn = math.remainder(math.atan2(delta[1], delta[0]) - fix.heading, 2 * math.pi)
+            distance = float(np.hypot(*delta))
+        else:  # lost: a random turn and a short hop, then try again
+            turn, distance = (u[0] * 2 - 1) * math.pi, 0.5 * u[1]
+        return _segments(turn, distance, motion, dt)
+
+    def _next_command(self) -> tuple[float, float]:
+        plan = self.state.plan
+        v, omega, ticks = plan[0]
+        if ticks == 1:
+            plan.pop(0)
+        else:
+            plan[0] = (v, omega, ticks - 1)
+        if not plan:
+            self.state.phase = "measure"
+        return (v, omega)
+
+    def _chatter_bursts(self, tick: int) -> tuple[Burst, ...]:
+        chatter = self.spec.chatter
+        if not chatter.enabled or chatter.rate_hz == 0.0:
+            return ()
+        u = self._chatter.uniform(self._key, tick, np.arange(3))
+        if u[0] >= chatter.rate_hz * self.spec.dt_s:
+            return ()
+        channels = chatter.channels or self.spec.channels
+        channel = channels[min(int(u[1] * len(channels)), len(channels) - 1)]
+        slot = min(int(u[2] * self.spec.slots_per_tick), self.spec.slots_per_tick - 1)
+        return (Burst(channel, (slot,), "chatter"),)
+
+
+def _segments(turn: float, distance: float, motion, dt: float) -> list[tuple[float, float, int]]:
+    """Turn in place by ``turn`` rad, then drive ``distance`` m, in whole ticks at or below the
+    configured rates (the last tick is not shortened: the rate is lowered to fit)."""
+    plan = []
+    if abs(turn) > 0.0:
+        n = max(1, math.ceil(abs(turn) / (motion.turn_rate_rps * dt)))
+        plan.append((0.0, turn / (n * dt), n))
+    if distance > 0.0:
+        n = max(1, math.ceil(distance / (motion.speed_mps * dt)))
+        plan.append((distance / (n * dt), 0.0, n))
+    return plan
+
+
+def make_program(spec: RobotSpec) -> BeaconProgram | AgentProgram:
+    """The program for a robot's role."""
+    return BeaconProgram(spec) if spec.role in BEACON_ROLE_NAMES else AgentProgram(spec)

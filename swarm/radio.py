@@ -1,0 +1,277 @@
+"""Radio models: mean received power, per-packet noise, ranging, and cross-talk reception.
+
+Two signal models share one interface:
+
+- :class:`WebotsModel` (default, the seed paper's simulator): ``S = P / d**2`` and each packet's
+  reading is ``S * (1 + sigma * n)`` with ``n ~ N(0, 1)`` (Webots ``signalStrengthNoise``: the
+  standard deviation is proportional to the signal). Readings are linear power.
+- :class:`LogDistanceModel`: ``RSSI = P0 - 10 * eta * log10(d / d0) + sigma_dB * n`` in dBm
+  (log-distance path loss with log-normal shadowing, drawn per packet).
+
+A receiver's reading is the *total* in-channel power during the packet (RSSI is a power meter):
+co-channel transmissions that overlap it in time (same tick and slot) add their power, adjacent
+channels leak ``adjacent_leak`` of theirs. Readings are averaged per receiver over ``K`` packets
+in the model's own unit (linear for Webots, dBm for log-distance) and turned into a range with
+:meth:`range_from_reading`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .rng import Stream
+
+_LN10 = np.log(10.0)
+
+
+@dataclass(frozen=True)
+class WebotsModel:
+    """Inverse-square signal with relative Gaussian noise (Webots Receiver semantics).
+
+    Parameters
+    ----------
+    power : float
+        Emitter power ``P`` (linear); ``S = P / d**2`` at distance ``d`` metres.
+    sigma : float
+        Relative noise: a packet reads ``S * (1 + sigma * n)``, ``n ~ N(0, 1)``.
+    """
+
+    power: float = 1.0
+    sigma: float = 0.1
+
+    def mean_power(self, distance: np.ndarray) -> np.ndarray:
+        """Noise-free received power ``P / d**2`` (linear)."""
+        return self.power / np.square(distance)
+
+    def measure(self, total_power: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """Per-packet readings ``S_total * (1 + sigma * n)``; linear, may be <= 0 at high sigma."""
+        return total_power * (1.0 + self.sigma * normals)
+
+    def range_from_reading(self, reading: np.ndarray) -> np.ndarray:
+        """Invert a mean reading: ``d = sqrt(P / S)``; only valid for ``S > 0``."""
+        return np.sqrt(self.power / reading)
+
+    def valid_reading(self, reading: np.ndarray) -> np.ndarray:
+        """Mask of mean readings that can be inverted (finite and > 0)."""
+        return np.isfinite(reading) & (reading > 0.0)
+
+    def range_information(self, distance: np.ndarray, packets: int | np.ndarray) -> np.ndarray:
+        """Fisher information about ``d`` in the mean of ``K`` packets, in 1/m^2.
+
+        The mean reading is ``N(S, sigma^2 S^2 / K)``; with mean and variance both functions of
+        ``d`` the Gaussian Fisher information is ``(S'/S)^2 (K / sigma^2 + 2)`` with
+        ``S'/S = -2 / d``.
+        """
+        return (4.0 / np.square(distance)) * (np.asarray(packets) / self.sigma**2 + 2.0)
+
+
+@dataclass(frozen=True)
+class LogDistanceModel:
+    """Log-distance path loss with log-normal shadowing, in dBm.
+
+    Parameters
+    ----------
+    p0_dbm : float
+        Received power at the reference distance, dBm.
+    d0_m : float
+        Reference distance, metres.
+    exponent : float
+        Path-loss exponent ``eta`` (2 in free space).
+    sigma_db : float
+        Shadowing standard deviation per packet, dB.
+    """
+
+    p0_dbm: float = -40.0
+    d0_m: float = 1.0
+    exponent: float = 2.0
+    sigma_db: float = 4.0
+
+    def mean_power(self, distance: np.ndarray) -> np.ndarray:
+        """Noise-free received power in mW: ``10 ** ((P0 - 10 eta log10(d / d0)) / 10)``."""
+        return 10.0 ** (self.p0_dbm / 10.0) * (np.asarray(distance) / self.d0_m) ** (-self.exponent)
+
+    def measure(self, total_power: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """Per-packet readings in dBm: ``10 log10(P_total) + sigma_dB * n``."""
+        return 10.0 * np.log10(total_power) + self.sigma_db * normals
+
+    def range_from_reading(self, reading: np.ndarray) -> np.ndarray:
+        """Invert a mean reading: ``d = d0 * 10 ** ((P0 - RSSI) / (10 eta))``."""
+        return self.d0_m * 10.0 ** ((self.p0_dbm - np.asarray(reading)) / (10.0 * self.exponent))
+
+    def valid_reading(self, reading: np.ndarray) -> np.ndarray:
+        """Mask of mean readings that can be inverted (finite; any dBm value is a power)."""
+        return np.isfinite(reading)
+
+    def range_information(self, distance: np.ndarray, packets: int | np.ndarray) -> np.ndarray:
+        """Fisher information about ``d`` in the mean of ``K`` dBm readings, in 1/m^2.
+
+        ``d mu / d d = -10 eta / (d ln 10)`` and the mean has variance ``sigma_dB^2 / K``.
+        """
+        slope = 10.0 * self.exponent / (np.asarray(distance) * _LN10)
+        return np.square(slope) * np.asarray(packets) / self.sigma_db**2
+
+
+RadioModel = WebotsModel | LogDistanceModel
+
+
+@dataclass(frozen=True)
+class Channels:
+    """How transmissions couple into a receiver and when they are lost.
+
+    Parameters
+    ----------
+    adjacent_leak : float
+        Fraction of a transmission's power that reaches a receiver tuned one channel away.
+    max_range_m : float
+        Packets whose emitter is farther than this from the receiving robot's centre are not
+        received at all.
+    loss_probability : float
+        Probability that a packet is lost at a receiving robot, independently per robot.
+    sir_threshold_db : float or None
+        When set, a packet whose signal-to-interference ratio (averaged over the robot's
+        receivers) is below this many dB is lost.
+    """
+
+    adjacent_leak: float = 0.0
+    max_range_m: float = float("inf")
+    loss_probability: float = 0.0
+    sir_threshold_db: float | None = None
+
+
+@dataclass(frozen=True)
+class Transmissions:
+    """All packets on air during one tick, one row per packet.
+
+    ``sender`` indexes the robots of the :class:`Receivers` passed alongside (or -1 for an
+    emitter that is no robot); ``sender_key`` is the stable 64-bit key of the sender's id that
+    keys the noise streams; ``slot`` is the packet's time slot within the tick: packets overlap
+    in time exactly when they share a slot.
+    """
+
+    position: np.ndarray  # (T, 3) metres
+    channel: np.ndarray  # (T,) int
+    slot: np.ndarray  # (T,) int
+    power: np.ndarray  # (T,) relative transmit power (linear factor)
+    sender: np.ndarray  # (T,) int
+    sender_key: np.ndarray  # (T,) uint64
+
+
+@dataclass(frozen=True)
+class Receivers:
+    """Every receiver of every listening robot, flattened to one row per receiver.
+
+    ``owner`` gives the robot index of each receiver row and ``index`` its position in that
+    robot's layout; ``channel`` is the channel each robot is tuned to (-1: radio off).
+    """
+
+    position: np.ndarray  # (Q, 3) metres
+    owner: np.ndarray  # (Q,) int robot index
+    index: np.ndarray  # (Q,) int receiver index within the robot's layout
+    centre: np.ndarray  # (N, 3) each robot's centre
+    channel: np.ndarray  # (N,) int
+    robot_key: np.ndarray  # (N,) uint64
+
+
+@dataclass(frozen=True)
+class Deliveries:
+    """Packets received during one tick: pair ``p`` is packet ``packet[p]`` at robot ``robot[p]``.
+
+    Pairs come sorted by robot, then by packet. ``readings`` holds, pair after pair, one reading
+    per receiver of the pair's robot in layout order, so a robot's block reshapes to
+    ``(its packets, its receivers)``; ``offset[p]`` is where pair ``p``'s readings start.
+    """
+
+    robot: np.ndarray  # (D,) int
+    packet: np.ndarray  # (D,) int
+    readings: np.ndarray  # (E,) with E = sum of the receiver counts of the pairs' robots
+    offset: np.ndarray  # (D + 1,) int
+
+
+#: Distance floor in metres: a receiver inside an emitter would read infinite power.
+MIN_DISTANCE_M = 1e-3
+
+
+def receive(
+    model: RadioModel,
+    channels: Channels,
+    tx: Transmissions,
+    rx: Receivers,
+    tick: int,
+    rssi: Stream,
+    loss: Stream,
+) -> Deliveries:
+    """Compute every reading of one tick, vectorized over receivers x packets.
+
+    A robot receives a packet when it is tuned to the packet's channel, is not its sender, is
+    within ``max_range_m``, and the packet survives random loss and the SIR threshold. Its
+    reading at each receiver is the noisy total in-channel power of the packet's slot::
+
+        P[q, t]   = coupling(q, t) * power[t] * mean_power(|rx_q - tx_t|)
+        total[q, t] = sum over t' in slot(t) of P[q, t']
+        reading   = model.measure(total, n),  n = rssi.normal(sender, robot, index, tick, slot)
+
+    with ``coupling`` 1 on channel, ``adjacent_leak`` one channel away, else 0, and a robot's own
+    transmissions excluded. Noise is keyed by the link and the packet, never by array position,
+    so it does not depend on which other robots exist or the order of the rows.
+    """
+    n_tx = len(tx.channel)
+    n_robots = len(rx.channel)
+    if n_tx == 0 or n_robots == 0:
+        empty = np.zeros(0, dtype=np.intp)
+        return Deliveries(empty, empty, np.zeros(0), np.zeros(1, dtype=np.intp))
+
+    # Which robot gets which packet (before loss): tuned to its channel, not its own, in range.
+    listening = rx.channel >= 0
+    own = np.arange(n_robots)[:, None] == tx.sender[None, :]
+    centre_distance = np.linalg.norm(rx.centre[:, None, :] - tx.position[None, :, :], axis=-1)
+    wanted = (rx.channel[:, None] == tx.channel[None, :]) & listening[:, None] & ~own
+    wanted &= centre_distance <= channels.max_range_m
+    if channels.loss_probability > 0.0:
+        draws = loss.uniform(tx.sender_key[None, :], rx.robot_key[:, None], tick, tx.slot[None, :])
+        wanted &= draws >= channels.loss_probability
+    robot_idx, packet_idx = np.nonzero(wanted)
+
+    # One entry per (delivered pair, receiver of that pair's robot), pair-major.
+    rx_count = np.bincount(rx.owner, minlength=n_robots)
+    rx_start = np.concatenate([[0], np.cumsum(rx_count)[:-1]])
+    per_pair = rx_count[robot_idx]
+    offset = np.concatenate([[0], np.cumsum(per_pair)])
+    entry_pair = np.repeat(np.arange(len(robot_idx)), per_pair)
+    entry_row = rx_start[robot_idx][entry_pair] + np.arange(offset[-1]) - offset[entry_pair]
+
+    # Power of every packet at every receiver row, with channel coupling and own packets masked.
+    delta = np.abs(rx.channel[:, None] - tx.channel[None, :])
+    coupling = np.where(delta == 0, 1.0, np.where(delta == 1, channels.adjacent_leak, 0.0))
+    coupling = np.where(listening[:, None] & ~own, coupling, 0.0)
+    distance = np.linalg.norm(rx.position[:, None, :] - tx.position[None, :, :], axis=-1)
+    power = coupling[rx.owner] * tx.power[None, :] * model.mean_power(np.maximum(distance, MIN_DISTANCE_M))
+
+    # RSSI is the total power in the packet's slot: sum the slot, then read it per entry.
+    slots, slot_of_tx = np.unique(tx.slot, return_inverse=True)
+    per_slot = np.zeros((len(rx.owner), len(slots)))
+    np.add.at(per_slot.T, slot_of_tx, power.T)
+    entry_packet = packet_idx[entry_pair]
+    total = per_slot[entry_row, slot_of_tx[entry_packet]]
+
+    if channels.sir_threshold_db is not None and len(robot_idx):
+        signal = power[entry_row, entry_packet]
+        s = np.bincount(entry_pair, signal, minlength=len(robot_idx))
+        i = np.bincount(entry_pair, total - signal, minlength=len(robot_idx))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sir_db = 10.0 * np.log10(s / i)
+        keep = ~(sir_db < channels.sir_threshold_db)  # i == 0 gives +inf (or nan for s == 0)
+        keep_entry = keep[entry_pair]
+        robot_idx, packet_idx = robot_idx[keep], packet_idx[keep]
+        entry_row, entry_packet, total = entry_row[keep_entry], entry_packet[keep_entry], total[keep_entry]
+        offset = np.concatenate([[0], np.cumsum(per_pair[keep])])
+
+    normals = rssi.normal(
+        tx.sender_key[entry_packet],
+        rx.robot_key[rx.owner[entry_row]],
+        rx.index[entry_row],
+        tick,
+        tx.slot[entry_packet],
+    )
+    return Deliveries(robot_idx, packet_idx, model.measure(total, normals), offset)

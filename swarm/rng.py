@@ -1,0 +1,79 @@
+"""Counter-based random streams.
+
+Every random number in a run is a pure function of a key: ``(seed, stream, *counters)``, for
+example ``(seed, "rssi", sender, receiver robot, receiver index, tick, slot)``. Nothing is drawn
+from a stateful generator, so the numbers do not depend on the order packets are processed in,
+on process scheduling, or on which other robots exist. This is what lets the batch simulator
+and the distributed runtime produce bit-identical readings.
+
+The hash is SplitMix64's finalizer (Steele, Lea & Flood, "Fast splittable pseudorandom number
+generators", OOPSLA 2014) chained over the key words; it is vectorized with numpy ``uint64``
+arithmetic, which wraps modulo 2**64 as the algorithm requires.
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+
+_GAMMA = np.uint64(0x9E3779B97F4A7C15)
+_MUL1 = np.uint64(0xBF58476D1CE4E5B9)
+_MUL2 = np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31, _S11 = (np.uint64(s) for s in (30, 27, 31, 11))
+_TWO_POW_M53 = 2.0**-53
+
+
+def name_key(name: str) -> int:
+    """A stable 64-bit key for a name (robot id, stream name); unlike ``hash()``, never salted."""
+    return int.from_bytes(hashlib.blake2b(name.encode(), digest_size=8).digest(), "little")
+
+
+def _mix(z: np.ndarray) -> np.ndarray:
+    # SplitMix64 finalizer: z ^= z >> 30; z *= M1; z ^= z >> 27; z *= M2; z ^= z >> 31.
+    z = (z ^ (z >> _S30)) * _MUL1
+    z = (z ^ (z >> _S27)) * _MUL2
+    return z ^ (z >> _S31)
+
+
+def hash_words(*words: int | np.ndarray) -> np.ndarray:
+    """Hash broadcast integer key words into uniformly distributed ``uint64`` values."""
+    arrays = [np.atleast_1d(np.asarray(w, dtype=np.uint64)) for w in words]
+    shape = np.broadcast_shapes(*(a.shape for a in arrays))
+    h = np.zeros(shape, dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        for a in arrays:
+            h = _mix(h + _GAMMA ^ a)
+    return h
+
+
+def uniform(*words: int | np.ndarray) -> np.ndarray:
+    """Uniform floats in [0, 1), one per broadcast key."""
+    return (hash_words(*words) >> _S11).astype(np.float64) * _TWO_POW_M53
+
+
+def normal(*words: int | np.ndarray) -> np.ndarray:
+    """Standard normal floats, one per broadcast key (Box-Muller on two derived uniforms)."""
+    h = hash_words(*words)
+    with np.errstate(over="ignore"):
+        h2 = _mix(h + _GAMMA)
+    u1 = ((h >> _S11).astype(np.float64) + 1.0) * _TWO_POW_M53  # (0, 1]: log is finite
+    u2 = (h2 >> _S11).astype(np.float64) * _TWO_POW_M53
+    return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
+
+
+class Stream:
+    """A named random stream of one run: ``Stream(seed, "rssi").normal(sender, tick, ...)``."""
+
+    __slots__ = ("_base",)
+
+    def __init__(self, seed: int, name: str) -> None:
+        self._base = (int(seed) & 0xFFFFFFFFFFFFFFFF, name_key(name))
+
+    def uniform(self, *counters: int | np.ndarray) -> np.ndarray:
+        """Uniform [0, 1) draws keyed by ``counters``."""
+        return uniform(*self._base, *counters)
+
+    def normal(self, *counters: int | np.ndarray) -> np.ndarray:
+        """Standard normal draws keyed by ``counters``."""
+        return normal(*self._base, *counters)

@@ -1,0 +1,46 @@
+"""The in-process batch simulator: the distributed runtime's tick loop on an in-memory bus.
+
+It drives the same :class:`swarm.world.World` the medium service runs and the same robot
+programs the robot processes run, in the same order per tick (reports of tick ``k``, then
+deliveries, then inboxes of ``k + 1``), so a scenario and seed give the same fixes here and
+through ``swarm launch``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .config import Scenario
+from .evaluate import FixRecord, score
+from .protocol import AgentProgram, make_program, robot_spec
+from .world import World
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """Fixes of a batch run (in the order they were made) and how many ticks it took."""
+
+    fixes: list[FixRecord]
+    ticks: int
+    completed: bool
+
+
+def run_batch(scenario: Scenario) -> BatchResult:
+    """Run ``scenario`` to completion (every agent done) or ``max_ticks``."""
+    world = World(scenario)
+    programs = {rid: make_program(robot_spec(scenario, rid)) for rid in world.ids}
+    agents = [p for p in programs.values() if isinstance(p, AgentProgram)]
+    inboxes = world.initial_inboxes()
+    records: list[FixRecord] = []
+    for tick in range(scenario.max_ticks):
+        truth = world.truth()
+        reports = {}
+        for rid, program in programs.items():
+            step = program.step(inboxes[rid])
+            reports[rid] = step.report
+            if step.pose is not None:
+                records.append(score(step.pose, truth[world.index[rid]], scenario.dt_s))
+        if all(agent.done for agent in agents):
+            return BatchResult(records, tick + 1, True)
+        inboxes = world.step(reports)
+    return BatchResult(records, scenario.max_ticks, False)

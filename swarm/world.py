@@ -1,0 +1,155 @@
+"""The world: ground truth, motion and radio delivery; the core of the medium service.
+
+One :meth:`World.step` per tick: given every live robot's :class:`Report` for tick ``k`` it
+computes what each robot's radio receives during tick ``k`` (poses at tick ``k``), integrates the
+motion commands to tick ``k + 1``, and returns each robot's :class:`Inbox` for tick ``k + 1``.
+The batch simulator and the medium process both drive exactly this class.
+
+Motion is a unicycle integrated per tick (Euler, heading at the start of the tick):
+``x += v dt cos(h)``, ``y += v dt sin(h)``, ``h += omega dt``. Odometry reports the commanded
+displacement with relative noise ``odometry_sigma`` on distance and turn.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from .config import BEACON_ROLE_NAMES, Scenario, channel_rules, signal_model
+from .geometry import Frame, beacon_frame, receiver_positions
+from .messages import Burst, Inbox, Report
+from .radio import Receivers, Transmissions, receive
+from .rng import Stream, name_key
+
+
+class World:
+    """Ground truth of a scenario's robots, advanced one tick at a time."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self.ids = [r.id for r in scenario.robots]
+        self.index = {rid: i for i, rid in enumerate(self.ids)}
+        self.layouts = [scenario.layout_of(r) for r in scenario.robots]
+        self.poses = np.array([[*r.position, np.radians(r.heading_deg)] for r in scenario.robots], dtype=float)
+        self.alive = np.ones(len(self.ids), dtype=bool)
+        self.keys = np.array([name_key(rid) for rid in self.ids], dtype=np.uint64)
+        self.model = signal_model(scenario.radio)
+        self.rules = channel_rules(scenario.radio)
+        self._rssi = Stream(scenario.seed, "rssi")
+        self._loss = Stream(scenario.seed, "loss")
+        self._odometry = Stream(scenario.seed, "odometry")
+        self._tx_power = {"beacon": scenario.beacons.tx_power, "chatter": scenario.chatter.tx_power}
+        roles = {r.role: i for i, r in enumerate(scenario.robots)}
+        a, b, c = (self.poses[roles[name], :3] for name in BEACON_ROLE_NAMES)
+        #: The global frame of the beacons' true positions, to express truth as robots see it.
+        self.frame: Frame = beacon_frame(a, b, c)
+        self.tick = 0
+
+    def remove(self, robot_id: str) -> None:
+        """Drop a robot that died: it no longer transmits, receives or moves."""
+        self.alive[self.index[robot_id]] = False
+
+    def truth(self) -> np.ndarray:
+        """Every robot's true pose ``(x, y, z, heading)`` in the beacons' global frame, (N, 4)."""
+        position = self.frame.to_global(self.poses[:, :3])
+        heading = self.frame.heading_to_global(self.poses[:, 3])
+        return np.concatenate([position, heading[:, None]], axis=1)
+
+    def initial_inboxes(self) -> dict[str, Inbox]:
+        """The empty inboxes of tick 0."""
+        return {rid: Inbox(tick=0) for rid, live in zip(self.ids, self.alive) if live}
+
+    def step(self, reports: Mapping[str, Report]) -> dict[str, Inbox]:
+        """Deliver tick ``k``'s packets, move every robot to ``k + 1``, return the next inboxes.
+
+        ``reports`` must hold one report of the current tick per live robot; reports of dead or
+        unknown robots are ignored.
+        """
+        tick = self.tick
+        order = [i for i in range(len(self.ids)) if self.alive[i] and self.ids[i] in reports]
+        channel = np.full(len(self.ids), -1, dtype=np.int64)
+        for i in order:
+            channel[i] = reports[self.ids[i]].channel
+        tx, bursts = self._transmissions(order, reports)
+        rx = self._receivers(channel)
+        deliveries = receive(self.model, self.rules, tx, rx, tick, self._rssi, self._loss)
+
+        # Split deliveries (sorted by robot) into per-robot inboxes.
+        inboxes = {}
+        bounds = np.searchsorted(deliveries.robot, np.arange(len(self.ids) + 1))
+        odometry = self._move(order, reports)
+        for i in order:
+            lo, hi = bounds[i], bounds[i + 1]
+            packets = deliveries.packet[lo:hi]
+            m = self.layouts[i].size
+            readings = deliveries.readings[deliveries.offset[lo] : deliveries.offset[hi]].reshape(len(packets), m)
+            senders = tuple(self.ids[tx.sender[p]] for p in packets)
+            roles = tuple(bursts[p].role for p in packets)
+            coords = {bursts[p].role: bursts[p].coordinates for p in packets if bursts[p].coordinates is not None}
+            inboxes[self.ids[i]] = Inbox(
+                tick=tick + 1,
+                channel=int(channel[i]),
+                sender=senders,
+                role=roles,
+                readings=readings,
+                coordinates=coords,
+                odometry=odometry[i],
+            )
+        self.tick = tick + 1
+        return inboxes
+
+    def _transmissions(self, order: list[int], reports: Mapping[str, Report]) -> tuple[Transmissions, list[Burst]]:
+        sender, slot, ch, power, owner_burst = [], [], [], [], []
+        for i in order:
+            for burst in reports[self.ids[i]].bursts:
+                n = len(burst.slots)
+                sender.extend([i] * n)
+                slot.extend(burst.slots)
+                ch.extend([burst.channel] * n)
+                power.extend([self._tx_power.get(burst.kind, 1.0)] * n)
+                owner_burst.extend([burst] * n)
+        sender_arr = np.array(sender, dtype=np.int64)
+        tx = Transmissions(
+            position=self.poses[sender_arr, :3] if len(sender) else np.zeros((0, 3)),
+            channel=np.array(ch, dtype=np.int64),
+            slot=np.array(slot, dtype=np.int64),
+            power=np.array(power, dtype=float),
+            sender=sender_arr,
+            sender_key=self.keys[sender_arr] if len(sender) else np.zeros(0, dtype=np.uint64),
+        )
+        return tx, owner_burst
+
+    def _receivers(self, channel: np.ndarray) -> Receivers:
+        positions, owner, index = [], [], []
+        for i, layout in enumerate(self.layouts):
+            positions.append(receiver_positions(self.poses[i], layout)[0])
+            owner.append(np.full(layout.size, i))
+            index.append(np.arange(layout.size))
+        return Receivers(
+            position=np.concatenate(positions),
+            owner=np.concatenate(owner),
+            index=np.concatenate(index),
+            centre=self.poses[:, :3],
+            channel=channel,
+            robot_key=self.keys,
+        )
+
+    def _move(self, order: list[int], reports: Mapping[str, Report]) -> dict[int, tuple[float, float]]:
+        dt = self.scenario.dt_s
+        sigma = self.scenario.agent.motion.odometry_sigma
+        odometry = {}
+        for i in order:
+            v, omega = reports[self.ids[i]].command
+            if not (np.isfinite(v) and np.isfinite(omega)):
+                v, omega = 0.0, 0.0
+            h = self.poses[i, 3]
+            self.poses[i, 0] += v * dt * np.cos(h)
+            self.poses[i, 1] += v * dt * np.sin(h)
+            self.poses[i, 3] = h + omega * dt
+            if v == 0.0 and omega == 0.0:
+                odometry[i] = (0.0, 0.0)
+            else:
+                n = self._odometry.normal(self.keys[i], self.tick, np.arange(2))
+                odometry[i] = (float(v * dt * (1 + sigma * n[0])), float(omega * dt * (1 + sigma * n[1])))
+        return odometry
