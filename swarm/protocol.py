@@ -143,10 +143,11 @@ class AgentProgram:
                 state.target += 1
                 if state.target == len(BEACON_ROLES):
                     pose = self._fix(inbox.tick)
-        command = (0.0, 0.0)
-        if state.phase == "move":
+        command, channel = (0.0, 0.0), RADIO_OFF
+        if state.phase == "move":  # the radio stays off for every tick the robot moves in
             command = self._next_command()
-        channel = self.spec.beacon_channels[BEACON_ROLES[state.target]] if state.phase == "measure" else RADIO_OFF
+        elif state.phase == "measure":
+            channel = self.spec.beacon_channels[BEACON_ROLES[state.target]]
         report = Report(
             self.spec.id, inbox.tick, channel, self._chatter_bursts(inbox.tick), command, state.fixes, self.done
         )

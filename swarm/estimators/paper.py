@@ -8,7 +8,8 @@ the source ``s``. For the paper's receivers this is exactly DESIGN.md section 2:
     F (r,0,0):  x =  (d_C^2 - d_F^2 + r^2) / (2r)      B (-r,0,0): x = -(d_C^2 - d_B^2 + r^2) / (2r)
     L (0,r,0):  y =  (d_C^2 - d_L^2 + r^2) / (2r)      R (0,-r,0): y = -(d_C^2 - d_R^2 + r^2) / (2r)
 
-and ``z = +sqrt(d_C^2 - x^2 - y^2)`` (radicand clamped at 0). The groups are consecutive
+and ``z = +sqrt(d_C^2 - x^2 - y^2)`` (radicand clamped at 0, and taken as 0 within rounding
+error of it). The groups are consecutive
 perimeter receivers in azimuth order: (F,L), (L,B), (B,R), (R,F) for the enhanced layout and
 (F,L), (R,F) for the basic one; their estimates of ``(x, y, z)`` are averaged.
 
@@ -31,6 +32,8 @@ from ..geometry import DegenerateFrameError, Layout, beacon_frame
 from .base import BEACON_ROLES, Fix, Measurement, beacon_ranges
 
 METHOD = "paper"
+#: Relative size (to d_C^2) below which the z radicand counts as zero.
+RADICAND_TOLERANCE = 1e-13
 
 
 @lru_cache(maxsize=32)
@@ -74,7 +77,10 @@ def robocentric_position(layout: Layout, ranges: np.ndarray) -> np.ndarray:
     estimates = []
     for i, j in groups:
         xy = np.linalg.solve(layout.positions[[i, j], :2], rhs_all[[i, j]])
-        z = np.sqrt(max(d2[centre] - xy @ xy, 0.0))
+        radicand = d2[centre] - xy @ xy
+        # A radicand within rounding error of zero is zero: else an in-plane beacon's z would be
+        # sqrt(rounding noise), ~1e-7 d, and tilt the frame by as much.
+        z = np.sqrt(radicand) if radicand > RADICAND_TOLERANCE * d2[centre] else 0.0
         estimates.append((xy[0], xy[1], z))
     return np.mean(estimates, axis=0)
 
