@@ -101,3 +101,44 @@ def format_table(rows: list[dict]) -> str:
         worst = "-" if row["max_error_m"] is None else f"{row['max_error_m']:.3f}"
         lines.append(f"{row['robot']:<10} {row['fixes']:>5} {row['failed']:>6} {mean:>10} {worst:>9}")
     return "\n".join(lines)
+
+
+class FixScorer:
+    """Pairs fixes that arrive over the bus with the truth of their tick.
+
+    Truth and poses come from different processes, so either may arrive first: poses wait
+    until the truth of their tick is in. Truth is kept for the last ``history`` ticks.
+    """
+
+    def __init__(self, dt_s: float, history: int = 100_000) -> None:
+        self.dt_s = dt_s
+        self.history = history
+        self._truth: dict[int, dict[str, np.ndarray]] = {}
+        self._pending: list[PoseReport] = []
+        self.records: list[FixRecord] = []
+        self.unscorable = 0
+
+    def add_truth(self, tick: int, ids: tuple[str, ...], poses: np.ndarray) -> list[FixRecord]:
+        """Store a tick's truth; returns the fixes that can now be scored."""
+        self._truth[tick] = dict(zip(ids, np.asarray(poses, dtype=float)))
+        for old in [t for t in self._truth if t <= tick - self.history]:
+            del self._truth[old]
+        waiting, self._pending = self._pending, []
+        return [r for p in waiting for r in self.add_pose(p)]
+
+    def add_pose(self, pose: PoseReport) -> list[FixRecord]:
+        """Score a fix now if its truth is in, else keep it until it is."""
+        truth = self._truth.get(pose.tick)
+        if truth is None:
+            self._pending.append(pose)
+            return []
+        if pose.robot not in truth:
+            self.unscorable += 1
+            return []
+        record = score(pose, truth[pose.robot], self.dt_s)
+        self.records.append(record)
+        return [record]
+
+    def scored(self, robot: str) -> int:
+        """How many fixes of ``robot`` have been scored."""
+        return sum(1 for r in self.records if r.robot == robot)

@@ -1,0 +1,300 @@
+"""The radio-medium service: owns ground truth and the sim clock, runs the lockstep ticks.
+
+Per tick ``k``: publish the truth of tick ``k``, send every live robot its Inbox, wait until
+every live robot's report for ``k`` (and the bursts it announced) is in, then
+:meth:`swarm.world.World.step` computes the deliveries and motion. Membership comes from
+liveliness tokens: a robot whose token goes (killed, or hung past its lease) is dropped and the
+run goes on. The run ends when every live agent reports done (or at ``max_ticks``); the medium
+then announces ``finished`` and serves until the launcher's shutdown.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+from swarm import codec
+from swarm.bus import Bus, BusConfig, BusError
+from swarm.config import Scenario
+from swarm.keys import Keys, KeyExprError
+from swarm.messages import Burst, Report
+from swarm.process import Mailbox, Rejections, setup_logging, stop_on_signals
+from swarm.protocol import robot_spec
+from swarm.world import World
+
+EXIT_OK, EXIT_START_TIMEOUT, EXIT_BUS, EXIT_SIGNAL = 0, 2, 6, 0
+#: Publish a progress status at most this often (seconds of wall time).
+STATUS_INTERVAL_S = 0.25
+
+
+@dataclass
+class _TickAnswers:
+    """Reports and bursts received for one tick, per robot."""
+
+    reports: dict[str, tuple[Report, int]] = field(default_factory=dict)
+    bursts: dict[str, dict[int, Burst]] = field(default_factory=dict)
+
+    def complete(self, robot: str) -> bool:
+        entry = self.reports.get(robot)
+        return entry is not None and len(self.bursts.get(robot, {})) >= entry[1]
+
+    def report(self, robot: str) -> Report:
+        report, n = self.reports[robot]
+        bursts = self.bursts.get(robot, {})
+        return Report(
+            robot=report.robot, tick=report.tick, channel=report.channel,
+            bursts=tuple(bursts[i] for i in sorted(bursts) if i < n),
+            command=report.command, fixes=report.fixes, done=report.done,
+        )
+
+
+class Medium:
+    """The medium's state machine around a :class:`World`; :meth:`run` is its main loop."""
+
+    def __init__(self, scenario: Scenario, run: str, bus: Bus, wait_for: tuple[str, ...], realtime: float | None):
+        self.scenario = scenario
+        self.keys = Keys(run)
+        self.bus = bus
+        self.wait_for = set(wait_for)
+        self.realtime = realtime
+        self.world = World(scenario)
+        self.log = setup_logging("medium")
+        self.rejections = Rejections(self.log)
+        self.mailbox = Mailbox()
+        self.alive_robots: set[str] = set()
+        self.alive_services: set[str] = set()
+        self.agents = {r.id for r in scenario.robots if r.role == "agent"}
+        self.roles = [r.role for r in scenario.robots]
+        self.done: set[str] = set()
+        self.fixes: dict[str, int] = {rid: 0 for rid in self.agents}
+        self.lost: set[str] = set()
+        self.answers: dict[int, _TickAnswers] = {}
+        self.stopping = False
+
+    # -- wiring -----------------------------------------------------------------------------
+
+    def declare(self) -> None:
+        keys, post = self.keys, self.mailbox.post
+        self.bus.serve(keys.spec("*"), self._serve_spec)
+        self.bus.subscribe(keys.report("*"), lambda k, p: post("report", k, p))
+        self.bus.subscribe(keys.tx("*", "*"), lambda k, p: post("tx", k, p))
+        self.bus.subscribe(keys.control, lambda k, p: post("control", k, p))
+        self.bus.watch_liveliness(keys.alive("*", "*"), lambda k, alive: post("alive", k, alive))
+        self.bus.serve(keys.introspect("medium"), lambda _k: codec.encode_names("introspect", self.bus.subscriptions))
+        self.bus.declare_token(keys.alive("service", "medium"))
+
+    def _serve_spec(self, key: str) -> bytes | None:
+        try:
+            _, robot = self.keys.parse(key)
+            return codec.encode_spec(robot_spec(self.scenario, robot))
+        except (KeyExprError, KeyError, ValueError):
+            return None
+
+    def event(self, kind: str, robot: str, text: str, **extra) -> None:
+        self.log.info("%s %s: %s", kind, robot, text)
+        self.bus.put(self.keys.event("medium"), codec.encode_event(self.world.tick, kind, robot, text, **extra))
+
+    def status(self, state: str, detail: str = "") -> None:
+        self.bus.put(self.keys.status, codec.encode_status(state, self.world.tick, dict(self.fixes), detail))
+
+    # -- mailbox handling -------------------------------------------------------------------
+
+    def handle(self, item: tuple) -> None:
+        kind = item[0]
+        if kind == "signal":
+            self.stopping = True
+        elif kind == "control":
+            try:
+                if codec.decode_control(item[2]) == "shutdown":
+                    self.stopping = True
+            except codec.CodecError as exc:
+                self.rejections.reject(exc.reason, str(exc))
+        elif kind == "alive":
+            self._on_liveliness(item[1], item[2])
+        elif kind == "report":
+            self._on_report(item[1], item[2])
+        elif kind == "tx":
+            self._on_burst(item[1], item[2])
+
+    def _on_liveliness(self, key: str, alive: bool) -> None:
+        try:
+            _, who, name = self.keys.parse(key)
+        except KeyExprError as exc:
+            self.rejections.reject("key", str(exc))
+            return
+        if who == "service":
+            (self.alive_services.add if alive else self.alive_services.discard)(name)
+            return
+        if name not in self.world.index:
+            if alive:
+                self.rejections.reject("unknown-robot", f"liveliness of {name!r}, not in the scenario")
+            return
+        if alive:
+            if name in self.lost:
+                self.rejections.reject("rejoin", f"{name} came back after it was dropped; ignored")
+            else:
+                self.alive_robots.add(name)
+        elif name in self.alive_robots:
+            self.alive_robots.discard(name)
+            self.lost.add(name)
+            self.world.remove(name)
+            self.event("robot-lost", name, f"{name} left the swarm (liveliness token gone)")
+
+    def _sender(self, key: str, payload_robot: str, kind: str) -> str | None:
+        try:
+            parts = self.keys.parse(key)
+        except KeyExprError as exc:
+            self.rejections.reject("key", str(exc))
+            return None
+        robot = parts[-1]
+        if robot != payload_robot:
+            self.rejections.reject("mismatch", f"{kind} on {key} claims to be from {payload_robot!r}")
+            return None
+        if robot not in self.alive_robots:
+            self.rejections.reject("unknown-robot", f"{kind} from {robot!r}, not a live robot of the scenario")
+            return None
+        return robot
+
+    def _check_tick(self, tick: int, robot: str, kind: str) -> bool:
+        if tick < self.world.tick:
+            self.rejections.reject("stale-tick", f"{kind} of {robot} for tick {tick} during tick {self.world.tick}")
+            return False
+        if tick > self.world.tick:
+            self.rejections.reject("future-tick", f"{kind} of {robot} for tick {tick} during tick {self.world.tick}")
+            return False
+        return True
+
+    def _on_report(self, key: str, payload: bytes) -> None:
+        try:
+            report, n_bursts = codec.decode_report(payload)
+        except codec.CodecError as exc:
+            self.rejections.reject(exc.reason, f"report on {key}: {exc}")
+            return
+        robot = self._sender(key, report.robot, "report")
+        if robot is None or not self._check_tick(report.tick, robot, "report"):
+            return
+        answers = self.answers.setdefault(report.tick, _TickAnswers())
+        if robot in answers.reports:
+            self.rejections.reject("duplicate", f"second report of {robot} for tick {report.tick}")
+            return
+        answers.reports[robot] = (report, n_bursts)
+
+    def _on_burst(self, key: str, payload: bytes) -> None:
+        try:
+            robot_claim, tick, seq, burst = codec.decode_burst(payload)
+        except codec.CodecError as exc:
+            self.rejections.reject(exc.reason, f"tx on {key}: {exc}")
+            return
+        robot = self._sender(key, robot_claim, "tx")
+        if robot is None or not self._check_tick(tick, robot, "tx"):
+            return
+        if self.keys.parse(key)[1] != str(burst.channel):
+            self.rejections.reject("mismatch", f"tx on {key} claims channel {burst.channel}")
+            return
+        if burst.channel not in self.scenario.channels or any(s >= self.scenario.slots_per_tick for s in burst.slots):
+            self.rejections.reject("field", f"tx of {robot}: channel {burst.channel} or slots {burst.slots} out of range")
+            return
+        self.answers.setdefault(tick, _TickAnswers()).bursts.setdefault(robot, {})[seq] = burst
+
+    # -- the run ----------------------------------------------------------------------------
+
+    def wait_for_members(self, timeout_s: float) -> bool:
+        """Wait until every robot of the scenario and every awaited service holds its token."""
+        deadline = time.monotonic() + timeout_s
+        everyone = set(self.world.ids)
+        while not self.stopping:
+            if everyone <= self.alive_robots and self.wait_for <= self.alive_services:
+                return True
+            if time.monotonic() > deadline:
+                missing = sorted((everyone - self.alive_robots) | (self.wait_for - self.alive_services))
+                self.status("aborted", f"not ready within {timeout_s:.0f} s: missing {', '.join(missing)}")
+                self.log.error("not ready: missing %s", missing)
+                return False
+            item = self.mailbox.take(0.5)
+            if item is not None:
+                self.handle(item)
+        return False
+
+    def run(self, start_timeout_s: float) -> int:
+        self.declare()
+        if not self.wait_for_members(start_timeout_s):
+            return EXIT_OK if self.stopping else EXIT_START_TIMEOUT
+        self.event("start", "medium", f"{len(self.world.ids)} robots, seed {self.scenario.seed}")
+        self.status("running")
+        inboxes = self.world.initial_inboxes()
+        last_status = time.monotonic()
+        wall_start = time.monotonic()
+        state, detail = "finished", ""
+        while not self.stopping:
+            tick = self.world.tick
+            live = [rid for rid in self.world.ids if rid in self.alive_robots]
+            self.bus.put(self.keys.truth, codec.encode_truth(tick, self.world.ids, self.roles, self.world.truth()))
+            for rid in live:
+                self.bus.put(self.keys.rx(rid), codec.encode_inbox(inboxes[rid]))
+            reports = self._collect(tick)
+            if reports is None:
+                break
+            for rid, report in reports.items():
+                if rid in self.agents:
+                    self.fixes[rid] = report.fixes
+                    if report.done:
+                        self.done.add(rid)
+            self.answers.pop(tick, None)
+            live_agents = self.agents & self.alive_robots
+            if live_agents <= self.done:
+                detail = "every agent is done" if live_agents else "no agent left"
+                break
+            if tick + 1 >= self.scenario.max_ticks:
+                detail = f"max_ticks {self.scenario.max_ticks} reached"
+                break
+            inboxes = self.world.step(reports)
+            if self.realtime:
+                delay = wall_start + self.world.tick * self.scenario.dt_s / self.realtime - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            if time.monotonic() - last_status > STATUS_INTERVAL_S:
+                last_status = time.monotonic()
+                self.status("running")
+        if self.stopping:
+            state, detail = "aborted", "stopped before the run finished"
+        self.event(state, "medium", detail, rejections=dict(self.rejections.counts))
+        self.status(state, detail)
+        self.log.info("%s at tick %d: %s", state, self.world.tick, detail)
+        while not self.stopping:  # serve (liveliness, specs) until the launcher's shutdown
+            item = self.mailbox.take(0.5)
+            if item is not None:
+                self.handle(item)
+        return EXIT_OK
+
+    def _collect(self, tick: int) -> dict[str, Report] | None:
+        """Block until every live robot answered ``tick``; None when stopping."""
+        while not self.stopping:
+            answers = self.answers.get(tick)
+            live = [rid for rid in self.world.ids if rid in self.alive_robots]
+            if answers is not None and all(answers.complete(rid) for rid in live):
+                return {rid: answers.report(rid) for rid in live}
+            item = self.mailbox.take(0.5)
+            if item is not None:
+                self.handle(item)
+        return None
+
+
+def run_medium(
+    scenario: Scenario,
+    run: str,
+    bus_config: BusConfig,
+    wait_for: tuple[str, ...] = (),
+    realtime: float | None = None,
+    start_timeout_s: float = 60.0,
+) -> int:
+    """Run the medium of ``scenario`` for run ``run``; returns the exit code."""
+    log = setup_logging("medium")
+    try:
+        bus = Bus(bus_config)
+    except BusError as exc:
+        log.error("%s", exc)
+        return EXIT_BUS
+    with bus:
+        medium = Medium(scenario, run, bus, wait_for, realtime)
+        stop_on_signals(medium.mailbox)
+        return medium.run(start_timeout_s)

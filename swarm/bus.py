@@ -1,0 +1,170 @@
+"""The message bus: a thin layer over a Zenoh session. The only module that imports zenoh.
+
+Callbacks run on Zenoh's threads; every process here pushes what arrives into one queue and
+handles it on its main thread. A Zenoh session with callback subscribers keeps non-daemon
+threads alive, so a process must close its :class:`Bus` (``with Bus(...)`` or ``finally``)
+before it exits, or the interpreter never finishes (notes/library-facts.md).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import zenoh
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """How a process joins the swarm's Zenoh network.
+
+    Parameters
+    ----------
+    connect : tuple of str
+        Endpoints to connect to (the router), e.g. ``"tcp/127.0.0.1:7447"``.
+    listen : tuple of str
+        Endpoints to listen on (routers).
+    mode : {"client", "router", "peer"}
+        Zenoh mode; every process but the router is a client of it.
+    connect_timeout_ms : int
+        How long opening waits for the router before it fails.
+    lease_ms : int or None
+        Liveliness lease of this session: how soon others notice it hung (not exited).
+    """
+
+    connect: tuple[str, ...] = (DEFAULT_ENDPOINT,)
+    listen: tuple[str, ...] = ()
+    mode: str = "client"
+    connect_timeout_ms: int = 10_000
+    lease_ms: int | None = None
+    extra: tuple[tuple[str, str], ...] = field(default=())
+
+    def zenoh_config(self) -> zenoh.Config:
+        """The Zenoh configuration: no multicast scouting, so runs only meet through routers."""
+        config = zenoh.Config()
+        config.insert_json5("mode", json.dumps(self.mode))
+        config.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        if self.listen:
+            config.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        config.insert_json5("scouting/multicast/enabled", "false")
+        if self.mode == "client":
+            config.insert_json5("connect/timeout_ms", str(self.connect_timeout_ms))
+            config.insert_json5("connect/exit_on_failure", "true")
+        if self.lease_ms is not None:
+            config.insert_json5("transport/link/tx/lease", str(self.lease_ms))
+            config.insert_json5("transport/link/tx/keep_alive", "4")
+        for key, value in self.extra:
+            config.insert_json5(key, value)
+        return config
+
+
+class BusError(RuntimeError):
+    """The bus could not be opened (no router at the endpoint, bad configuration)."""
+
+
+class Bus:
+    """One process's Zenoh session with the few operations the swarm uses.
+
+    Handlers receive ``(key: str, payload: bytes)``. ``subscriptions`` lists every key
+    expression this process subscribes to or queries, for introspection.
+    """
+
+    def __init__(self, config: BusConfig) -> None:
+        try:
+            self._session = zenoh.open(config.zenoh_config())
+        except zenoh.ZError as exc:
+            raise BusError(f"cannot open a Zenoh session ({config.mode}, connect {list(config.connect)}): {exc}") from None
+        self._entities: list = []
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self.subscriptions: list[str] = []
+
+    def __enter__(self) -> "Bus":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Undeclare everything and close the session (idempotent)."""
+        if self._session is None:
+            return
+        session, self._session = self._session, None
+        try:
+            session.close()
+        except zenoh.ZError:
+            pass  # already closed by a lost router: nothing left to release
+
+    @property
+    def closed(self) -> bool:
+        return self._session is None
+
+    def put(self, key: str, payload: bytes) -> None:
+        """Publish ``payload`` on ``key`` (a declared publisher per key, reused)."""
+        publisher = self._publishers.get(key)
+        if publisher is None:
+            publisher = self._session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+            self._publishers[key] = publisher
+        publisher.put(payload)
+
+    def subscribe(self, key: str, handler: Callable[[str, bytes], None]) -> None:
+        """Call ``handler(key, payload)`` for every sample on ``key`` (may be a wildcard)."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            handler(str(sample.key_expr), sample.payload.to_bytes())
+
+        self._entities.append(self._session.declare_subscriber(key, on_sample))
+        self.subscriptions.append(key)
+
+    def watch_liveliness(self, key: str, handler: Callable[[str, bool], None], history: bool = True) -> None:
+        """Call ``handler(key, alive)`` when a liveliness token on ``key`` appears or goes."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            handler(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+
+        self._entities.append(self._session.liveliness().declare_subscriber(key, on_sample, history=history))
+        self.subscriptions.append(f"liveliness:{key}")
+
+    def declare_token(self, key: str) -> None:
+        """Hold a liveliness token on ``key`` for as long as this session lives."""
+        self._entities.append(self._session.liveliness().declare_token(key))
+
+    def serve(self, key: str, handler: Callable[[str], bytes | None]) -> None:
+        """Answer queries on ``key``: ``handler(concrete_key)`` returns the reply or None.
+
+        Replies carry the concrete key, never the query's (wildcards collapse otherwise).
+        """
+
+        def on_query(query: zenoh.Query) -> None:
+            concrete = str(query.key_expr)
+            reply = handler(concrete)
+            if reply is not None:
+                query.reply(concrete, reply)
+
+        self._entities.append(self._session.declare_queryable(key, on_query))
+
+    def query(self, key: str, timeout_s: float = 5.0) -> list[tuple[str, bytes]]:
+        """Ask every queryable on ``key``; returns ``(key, payload)`` of the good replies."""
+        replies = []
+        for reply in self._session.get(key, timeout=timeout_s):
+            if reply.ok is not None:
+                replies.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
+        return replies
+
+
+def intersects(a: str, b: str) -> bool:
+    """Whether two key expressions can match a common key."""
+    return zenoh.KeyExpr(a).intersects(zenoh.KeyExpr(b))
+
+
+def run_router(listen: tuple[str, ...], stop: Callable[[float], bool], lease_ms: int | None = None) -> None:
+    """Run a Zenoh router listening on ``listen`` until ``stop(timeout)`` returns True."""
+    config = BusConfig(connect=(), listen=listen, mode="router", lease_ms=lease_ms)
+    session = zenoh.open(config.zenoh_config())
+    try:
+        while not stop(0.5):
+            pass
+    finally:
+        session.close()

@@ -1,0 +1,129 @@
+"""The ``swarm`` command line: argparse at the edge, everything else in typed functions.
+
+    swarm launch [SCENARIO] [--record PATH] [--summary PATH] [--set key=value ...]
+    swarm batch [SCENARIO] [--set key=value ...] [--json PATH]
+    swarm router --listen ENDPOINT
+    swarm medium --run RUN --connect ENDPOINT [--scenario PATH] [--set ...] [--realtime F]
+    swarm robot --run RUN --connect ENDPOINT --id ID
+    swarm recorder --run RUN --connect ENDPOINT --output PATH --dt-s DT
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from .bus import DEFAULT_ENDPOINT, BusConfig
+from .config import ScenarioError, load_scenario
+
+EXIT_USAGE = 2
+
+
+def _scenario_args(p: argparse.ArgumentParser, positional: bool) -> None:
+    if positional:
+        p.add_argument("scenario", nargs="?", help="scenario TOML file or shipped name (default: the embedded demo)")
+    else:
+        p.add_argument("--scenario", help="scenario TOML file or shipped name (default: the embedded demo)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario value, e.g. radio.sigma=0.2 or robots.r1.position=[1,2,0]")
+
+
+def _bus_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--run", required=True, help="run id shared by every process of the run")
+    p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+                   help=f"router endpoint to connect to (default {DEFAULT_ENDPOINT})")
+    p.add_argument("--lease-ms", type=int, default=None, help="liveliness lease of this process's session")
+
+
+def _bus_config(args) -> BusConfig:
+    return BusConfig(connect=tuple(args.connect or (DEFAULT_ENDPOINT,)), lease_ms=args.lease_ms)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="swarm", description="RSSI global localization for robot swarms over Zenoh")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("launch", help="run a multi-process swarm and record it")
+    _scenario_args(p, positional=True)
+    p.add_argument("--record", default="session.rrd", help="the .rrd file to write (default session.rrd)")
+    p.add_argument("--summary", default=None, help="write the run's summary JSON here")
+    p.add_argument("--realtime", type=float, default=None, metavar="FACTOR", help="pace sim time to FACTOR x wall time")
+    p.add_argument("--connect-viewer", default=None, metavar="URL", help="also stream to a Rerun viewer at URL")
+
+    p = sub.add_parser("batch", help="run a scenario in the in-process batch simulator")
+    _scenario_args(p, positional=True)
+    p.add_argument("--json", default=None, help="write the fixes as JSON here")
+
+    p = sub.add_parser("router", help="run the Zenoh router")
+    p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT", help=f"default {DEFAULT_ENDPOINT}")
+    p.add_argument("--lease-ms", type=int, default=None)
+
+    p = sub.add_parser("medium", help="run the radio-medium service")
+    _bus_args(p)
+    _scenario_args(p, positional=False)
+    p.add_argument("--wait-for", default="", help="comma-separated services to wait for before tick 0")
+    p.add_argument("--realtime", type=float, default=None, metavar="FACTOR")
+    p.add_argument("--start-timeout", type=float, default=60.0, help="seconds to wait for every member")
+
+    p = sub.add_parser("robot", help="run one robot")
+    _bus_args(p)
+    p.add_argument("--id", required=True, help="the robot's id in the scenario")
+
+    p = sub.add_parser("recorder", help="record a run to .rrd")
+    _bus_args(p)
+    p.add_argument("--output", required=True)
+    p.add_argument("--dt-s", type=float, required=True, help="tick length, for the sim_time timeline")
+    p.add_argument("--connect-viewer", default=None, metavar="URL")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "launch":
+            from .launcher import launch
+
+            return launch(args.scenario, tuple(args.overrides), args.record, args.summary, args.realtime, args.connect_viewer)
+        if args.command == "batch":
+            return _batch(args)
+        if args.command == "router":
+            from services.router import serve_router
+
+            return serve_router(tuple(args.listen or (DEFAULT_ENDPOINT,)), args.lease_ms)
+        if args.command == "medium":
+            from services.medium import run_medium
+
+            scenario = load_scenario(args.scenario, args.overrides)
+            wait_for = tuple(s for s in args.wait_for.split(",") if s)
+            return run_medium(scenario, args.run, _bus_config(args), wait_for, args.realtime, args.start_timeout)
+        if args.command == "robot":
+            from .node import run_robot
+
+            return run_robot(args.run, args.id, _bus_config(args))
+        if args.command == "recorder":
+            from services.recorder import run_recorder
+
+            return run_recorder(args.run, _bus_config(args), args.output, args.dt_s, args.connect_viewer)
+    except ScenarioError as exc:
+        print(f"swarm: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    return EXIT_USAGE
+
+
+def _batch(args) -> int:
+    from .evaluate import format_table, per_robot_table
+    from .sim import run_batch
+
+    scenario = load_scenario(args.scenario, args.overrides)
+    result = run_batch(scenario)
+    print(format_table(per_robot_table(result.fixes)))
+    print(f"swarm: batch {'finished' if result.completed else 'stopped at max_ticks'} after {result.ticks} ticks")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"seed": scenario.seed, "ticks": result.ticks, "fixes": [r.to_dict() for r in result.fixes]}, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,320 @@
+"""The wire format: msgpack maps with a schema version and a kind. The only msgpack importer.
+
+Every payload is a map ``{"v": VERSION, "k": kind, ...}``. Decoding checks the version, the kind
+expected on the key it arrived on, and every field's type; any problem raises
+:class:`CodecError` with a machine-readable ``reason`` (``malformed``, ``oversized``,
+``version``, ``kind``, ``field``) that the receiving process counts instead of crashing.
+Float arrays travel as little-endian float64 bytes, so values cross the wire bit for bit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import msgpack
+import numpy as np
+
+from .config import ScenarioError, convert
+from .estimators import Fix
+from .messages import Burst, Inbox, PoseReport, Report, RobotSpec
+
+VERSION = 1
+#: Largest payload any process accepts, bytes: far above any real message, far below harm.
+MAX_PAYLOAD = 4 * 1024 * 1024
+REJECTION_REASONS = ("malformed", "oversized", "version", "kind", "field")
+
+
+class CodecError(ValueError):
+    """A payload that cannot be decoded; ``reason`` is one of :data:`REJECTION_REASONS`."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        assert reason in REJECTION_REASONS
+        self.reason = reason
+        super().__init__(f"{reason}: {detail}")
+
+
+def _pack(kind: str, body: dict) -> bytes:
+    return msgpack.packb({"v": VERSION, "k": kind, **body}, use_bin_type=True)
+
+
+def unpack(payload: bytes, expected: str | tuple[str, ...]) -> dict:
+    """Check and unpack a payload of kind ``expected``; returns its map."""
+    if len(payload) > MAX_PAYLOAD:
+        raise CodecError("oversized", f"{len(payload)} bytes > {MAX_PAYLOAD}")
+    try:
+        data = msgpack.unpackb(payload, raw=False, strict_map_key=True, max_bin_len=MAX_PAYLOAD)
+    except Exception as exc:  # msgpack raises several unrelated types for bad bytes
+        raise CodecError("malformed", f"not msgpack: {type(exc).__name__}") from None
+    if not isinstance(data, dict):
+        raise CodecError("malformed", "payload is not a map")
+    if data.get("v") != VERSION:
+        raise CodecError("version", f"schema version {data.get('v')!r}, expected {VERSION}")
+    kinds = (expected,) if isinstance(expected, str) else expected
+    if data.get("k") not in kinds:
+        raise CodecError("kind", f"kind {data.get('k')!r} where {' or '.join(kinds)} was expected")
+    return data
+
+
+def _field(data: dict, name: str, types: type | tuple, optional: bool = False) -> Any:
+    value = data.get(name)
+    if value is None and optional:
+        return None
+    if isinstance(value, bool) and bool not in (types if isinstance(types, tuple) else (types,)):
+        raise CodecError("field", f"{name}: boolean where {types} was expected")
+    if not isinstance(value, types):
+        raise CodecError("field", f"{name}: {type(value).__name__} where {types} was expected")
+    return value
+
+
+def _floats(value: Any, name: str, length: int | None = None) -> tuple[float, ...]:
+    if not isinstance(value, (list, tuple)) or (length is not None and len(value) != length):
+        raise CodecError("field", f"{name}: expected {length or 'some'} numbers")
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        raise CodecError("field", f"{name}: expected numbers")
+    return tuple(float(v) for v in value)
+
+
+def _array(data: dict, name: str, shape_name: str) -> np.ndarray:
+    raw = _field(data, name, bytes)
+    shape = data.get(shape_name)
+    if not (isinstance(shape, list) and all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in shape)):
+        raise CodecError("field", f"{shape_name}: expected a list of sizes")
+    if len(raw) != 8 * math.prod(shape):
+        raise CodecError("field", f"{name}: {len(raw)} bytes do not fill shape {shape}")
+    return np.frombuffer(raw, dtype="<f8").reshape(shape)
+
+
+def _name_list(data: dict, name: str) -> tuple[str, ...]:
+    value = _field(data, name, list)
+    if not all(isinstance(v, str) for v in value):
+        raise CodecError("field", f"{name}: expected strings")
+    return tuple(value)
+
+
+# --- Inbox ---------------------------------------------------------------------------------
+
+
+def encode_inbox(inbox: Inbox) -> bytes:
+    readings = np.ascontiguousarray(inbox.readings, dtype="<f8")
+    return _pack(
+        "inbox",
+        {
+            "tick": inbox.tick,
+            "ch": inbox.channel,
+            "snd": list(inbox.sender),
+            "role": list(inbox.role),
+            "rd": readings.tobytes(),
+            "shape": list(readings.shape),
+            "coords": {r: list(c) for r, c in inbox.coordinates.items()},
+            "odo": list(inbox.odometry),
+        },
+    )
+
+
+def decode_inbox(payload: bytes) -> Inbox:
+    d = unpack(payload, "inbox")
+    readings = _array(d, "rd", "shape")
+    sender, role = _name_list(d, "snd"), _name_list(d, "role")
+    if readings.ndim != 2 or not (len(sender) == len(role) == readings.shape[0]):
+        raise CodecError("field", "rd: rows do not match senders")
+    coords = _field(d, "coords", dict)
+    return Inbox(
+        tick=_field(d, "tick", int),
+        channel=_field(d, "ch", int),
+        sender=sender,
+        role=role,
+        readings=readings,
+        coordinates={str(r): _floats(c, f"coords.{r}", 3) for r, c in coords.items()},
+        odometry=_floats(d.get("odo"), "odo", 2),
+    )
+
+
+# --- Report and Burst ----------------------------------------------------------------------
+
+
+def encode_report(report: Report) -> bytes:
+    return _pack(
+        "report",
+        {
+            "robot": report.robot,
+            "tick": report.tick,
+            "ch": report.channel,
+            "bursts": len(report.bursts),
+            "cmd": list(report.command),
+            "fixes": report.fixes,
+            "done": report.done,
+        },
+    )
+
+
+def decode_report(payload: bytes) -> tuple[Report, int]:
+    """A Report (without its bursts, which travel on tx keys) and how many bursts it sent."""
+    d = unpack(payload, "report")
+    report = Report(
+        robot=_field(d, "robot", str),
+        tick=_field(d, "tick", int),
+        channel=_field(d, "ch", int),
+        command=_floats(d.get("cmd"), "cmd", 2),
+        fixes=_field(d, "fixes", int),
+        done=_field(d, "done", bool),
+    )
+    bursts = _field(d, "bursts", int)
+    if bursts < 0:
+        raise CodecError("field", "bursts: negative")
+    return report, bursts
+
+
+def encode_burst(robot: str, tick: int, seq: int, burst: Burst) -> bytes:
+    """Burst number ``seq`` of ``robot``'s report for ``tick``."""
+    return _pack(
+        "tx",
+        {
+            "robot": robot,
+            "tick": tick,
+            "seq": seq,
+            "ch": burst.channel,
+            "slots": list(burst.slots),
+            "kind": burst.kind,
+            "role": burst.role,
+            "coords": None if burst.coordinates is None else list(burst.coordinates),
+        },
+    )
+
+
+def decode_burst(payload: bytes) -> tuple[str, int, int, Burst]:
+    """``(robot, tick, seq, burst)`` of a tx payload."""
+    d = unpack(payload, "tx")
+    slots = _field(d, "slots", list)
+    if not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in slots):
+        raise CodecError("field", "slots: expected non-negative integers")
+    coords = d.get("coords")
+    burst = Burst(
+        channel=_field(d, "ch", int),
+        slots=tuple(slots),
+        kind=_field(d, "kind", str),
+        role=_field(d, "role", str),
+        coordinates=None if coords is None else _floats(coords, "coords", 3),
+    )
+    return _field(d, "robot", str), _field(d, "tick", int), _field(d, "seq", int), burst
+
+
+# --- Pose ----------------------------------------------------------------------------------
+
+
+def encode_pose(pose: PoseReport) -> bytes:
+    fix = pose.fix
+    return _pack(
+        "pose",
+        {
+            "robot": pose.robot,
+            "tick": pose.tick,
+            "index": pose.index,
+            "method": fix.method,
+            "pos": None if fix.position is None else [float(v) for v in fix.position],
+            "hdg": fix.heading,
+            "cov": None if fix.covariance is None else [float(v) for v in np.ravel(fix.covariance)],
+            "reason": fix.reason,
+            "detail": fix.detail,
+        },
+    )
+
+
+def decode_pose(payload: bytes) -> PoseReport:
+    d = unpack(payload, "pose")
+    position = d.get("pos")
+    cov = d.get("cov")
+    reason = _field(d, "reason", str, optional=True)
+    fix = Fix(
+        method=_field(d, "method", str),
+        position=None if position is None else np.array(_floats(position, "pos", 3)),
+        heading=_field(d, "hdg", (int, float), optional=True),
+        covariance=None if cov is None else np.array(_floats(cov, "cov", 16)).reshape(4, 4),
+        reason=reason,
+        detail=_field(d, "detail", str),
+    )
+    if fix.ok and (fix.position is None or fix.heading is None):
+        raise CodecError("field", "a fix without a reason needs pos and hdg")
+    if fix.ok and not (np.all(np.isfinite(fix.position)) and math.isfinite(fix.heading)):
+        raise CodecError("field", "pos/hdg not finite")
+    return PoseReport(_field(d, "robot", str), _field(d, "tick", int), _field(d, "index", int), fix)
+
+
+# --- Truth ---------------------------------------------------------------------------------
+
+
+def encode_truth(tick: int, ids: list[str], roles: list[str], poses: np.ndarray) -> bytes:
+    """Every robot's role and true global pose ``(x, y, z, heading)`` at ``tick``."""
+    poses = np.ascontiguousarray(poses, dtype="<f8")
+    body = {"tick": tick, "ids": list(ids), "roles": list(roles), "poses": poses.tobytes(), "shape": list(poses.shape)}
+    return _pack("truth", body)
+
+
+def decode_truth(payload: bytes) -> tuple[int, tuple[str, ...], tuple[str, ...], np.ndarray]:
+    """``(tick, ids, roles, poses)`` of a truth payload."""
+    d = unpack(payload, "truth")
+    ids, roles, poses = _name_list(d, "ids"), _name_list(d, "roles"), _array(d, "poses", "shape")
+    if poses.shape != (len(ids), 4) or len(roles) != len(ids):
+        raise CodecError("field", "poses/roles: shape does not match ids")
+    return _field(d, "tick", int), ids, roles, poses
+
+
+# --- Spec, status, events, control --------------------------------------------------------
+
+
+def encode_spec(spec: RobotSpec) -> bytes:
+    return _pack("spec", {"spec": dataclasses.asdict(spec)})
+
+
+def decode_spec(payload: bytes) -> RobotSpec:
+    d = unpack(payload, "spec")
+    try:
+        return convert(RobotSpec, _field(d, "spec", dict), "spec", "wire")
+    except ScenarioError as exc:
+        raise CodecError("field", str(exc)) from None
+
+
+def encode_status(state: str, tick: int, fixes: dict[str, int], detail: str = "") -> bytes:
+    return _pack("status", {"state": state, "tick": tick, "fixes": fixes, "detail": detail})
+
+
+def decode_status(payload: bytes) -> dict:
+    d = unpack(payload, "status")
+    fixes = _field(d, "fixes", dict)
+    if not all(isinstance(k, str) and isinstance(v, int) for k, v in fixes.items()):
+        raise CodecError("field", "fixes: expected robot -> count")
+    return {"state": _field(d, "state", str), "tick": _field(d, "tick", int), "fixes": fixes,
+            "detail": _field(d, "detail", str)}
+
+
+def encode_event(tick: int, kind: str, robot: str, text: str, **extra: Any) -> bytes:
+    return _pack("event", {"tick": tick, "kind": kind, "robot": robot, "text": text, "extra": extra})
+
+
+def decode_event(payload: bytes) -> dict:
+    d = unpack(payload, "event")
+    return {
+        "tick": _field(d, "tick", int),
+        "kind": _field(d, "kind", str),
+        "robot": _field(d, "robot", str),
+        "text": _field(d, "text", str),
+        **_field(d, "extra", dict),
+    }
+
+
+def encode_control(command: str) -> bytes:
+    return _pack("control", {"cmd": command})
+
+
+def decode_control(payload: bytes) -> str:
+    return _field(unpack(payload, "control"), "cmd", str)
+
+
+def encode_names(kind: str, names: list[str]) -> bytes:
+    """A list of strings, e.g. an introspection reply of kind ``"introspect"``."""
+    return _pack(kind, {"names": list(names)})
+
+
+def decode_names(payload: bytes, kind: str) -> tuple[str, ...]:
+    return _name_list(unpack(payload, kind), "names")

@@ -1,0 +1,428 @@
+"""``swarm launch``: start router, recorder, medium and one process per robot; supervise; stop.
+
+The launcher validates the scenario before it starts anything, starts the router, joins it
+itself (to follow progress and build the summary), then starts the recorder, the medium and the
+robots, and waits on liveliness tokens until all are up. The medium starts ticking once every
+robot, the recorder and the launcher hold their tokens. When the medium announces the end, the
+launcher collects the last fixes, sends ``shutdown`` and stops everyone in order (robots and
+medium, then the recorder, which finalizes the .rrd, then the router), escalating to SIGTERM and
+SIGKILL after grace periods. Children run in their own session (a terminal's Ctrl-C reaches
+only the launcher, which stops them in that order) and die with the launcher if it is killed.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import platform
+import secrets
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+
+from . import codec
+from .bus import Bus, BusConfig
+from .config import Scenario, load_scenario
+from .evaluate import FixRecord, FixScorer, format_table, per_robot_table
+from .keys import Keys, KeyExprError
+from .process import Mailbox
+
+#: Grace periods of the shutdown sequence, seconds.
+EXIT_GRACE_S = 2.0
+TERM_GRACE_S = 1.0
+#: Wait at most this long after the end for fixes the medium counted to reach the launcher.
+DRAIN_TIMEOUT_S = 3.0
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    os.setsid()
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@dataclass
+class Child:
+    """A process the launcher started."""
+
+    name: str
+    kind: str  # router | medium | recorder | robot
+    popen: subprocess.Popen
+    log_path: Path
+    stopping: bool = False
+    paused: bool = False
+
+    @property
+    def exit_code(self) -> int | None:
+        return self.popen.poll()
+
+    def describe(self) -> dict:
+        return {"name": self.name, "kind": self.kind, "pid": self.popen.pid, "exit_code": self.popen.poll()}
+
+    def log_tail(self, lines: int = 15) -> str:
+        try:
+            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-lines:])
+        except OSError:
+            return ""
+
+
+@dataclass
+class Progress:
+    """What the launcher knows of the run so far."""
+
+    state: str = "starting"
+    tick: int = 0
+    fixes: dict[str, int] = field(default_factory=dict)
+    detail: str = ""
+    events: list[dict] = field(default_factory=list)
+    rejections: dict[str, int] = field(default_factory=dict)
+
+
+class Launcher:
+    """One multi-process run of a scenario. Use :meth:`start`, then :meth:`wait_finished`,
+    then :meth:`stop` (always, e.g. in ``finally``); :func:`swarm.testing.launched` does so."""
+
+    def __init__(
+        self,
+        scenario: str | Path | None = None,
+        overrides: tuple[str, ...] = (),
+        record: str | Path = "session.rrd",
+        summary: str | Path | None = None,
+        run_id: str | None = None,
+        realtime: float | None = None,
+        log_dir: str | Path | None = None,
+        viewer_url: str | None = None,
+    ) -> None:
+        self.scenario_arg = None if scenario is None else str(scenario)
+        self.overrides = tuple(overrides)
+        self.scenario: Scenario = load_scenario(self.scenario_arg, self.overrides)  # raises ScenarioError
+        self.record = Path(record).resolve()
+        self.summary_path = None if summary is None else Path(summary)
+        self.run_id = run_id or secrets.token_hex(4)
+        self.keys = Keys(self.run_id)
+        self.realtime = realtime
+        self.viewer_url = viewer_url
+        self.log_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix=f"swarm-{self.run_id}-"))
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.endpoint = ""
+        self.children: dict[str, Child] = {}
+        self.bus: Bus | None = None
+        self.mailbox = Mailbox()
+        self.scorer = FixScorer(self.scenario.dt_s)
+        self.progress = Progress()
+        self.alive: set[str] = set()
+        self.crashed: list[dict] = []
+        self.wall_start = time.monotonic()
+        self.wall_end: float | None = None
+        self.agents = [r.id for r in self.scenario.robots if r.role == "agent"]
+
+    # -- processes --------------------------------------------------------------------------
+
+    def _spawn(self, name: str, kind: str, args: list[str]) -> Child:
+        log_path = self.log_dir / f"{name}.log"
+        log = open(log_path, "wb")
+        popen = subprocess.Popen(
+            [sys.executable, "-m", "swarm.cli", *args],
+            stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent,
+        )
+        log.close()
+        child = Child(name, kind, popen, log_path)
+        self.children[name] = child
+        return child
+
+    def _scenario_args(self) -> list[str]:
+        args = [] if self.scenario_arg is None else ["--scenario", self.scenario_arg]
+        for item in self.overrides:
+            args += ["--set", item]
+        return args
+
+    def start(self, timeout_s: float = 60.0) -> None:
+        """Start every process and return once all of them are up (liveliness)."""
+        port = free_port()
+        self.endpoint = f"tcp/127.0.0.1:{port}"
+        self._spawn("router", "router", ["router", "--listen", self.endpoint])
+        self.bus = Bus(BusConfig(connect=(self.endpoint,), connect_timeout_ms=int(timeout_s * 1000)))
+        post = self.mailbox.post
+        self.bus.subscribe(self.keys.truth, lambda _k, p: post("truth", p))
+        self.bus.subscribe(self.keys.pose("*"), lambda _k, p: post("pose", p))
+        self.bus.subscribe(self.keys.status, lambda _k, p: post("status", p))
+        self.bus.subscribe(self.keys.event("*"), lambda _k, p: post("event", p))
+        self.bus.watch_liveliness(self.keys.alive("*", "*"), lambda k, alive: post("alive", k, alive))
+        self.bus.declare_token(self.keys.alive("service", "launcher"))
+        common = ["--run", self.run_id, "--connect", self.endpoint]
+        recorder = ["recorder", *common, "--output", str(self.record), "--dt-s", repr(self.scenario.dt_s)]
+        if self.viewer_url:
+            recorder += ["--connect-viewer", self.viewer_url]
+        self._spawn("recorder", "recorder", recorder)
+        medium = ["medium", *common, *self._scenario_args(), "--wait-for", "recorder,launcher"]
+        if self.realtime:
+            medium += ["--realtime", repr(self.realtime)]
+        self._spawn("medium", "medium", medium)
+        for robot in self.scenario.robots:
+            self._spawn(robot.id, "robot", ["robot", *common, "--id", robot.id])
+        wanted = {"service/medium", "service/recorder"} | {f"robot/{r.id}" for r in self.scenario.robots}
+        deadline = time.monotonic() + timeout_s
+        while not wanted <= self.alive:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"not up within {timeout_s:.0f} s: {sorted(wanted - self.alive)}")
+            self.poll(0.2)
+            dead = [c for c in self.children.values() if c.exit_code is not None]
+            if dead:
+                raise RuntimeError(f"{dead[0].name} exited with code {dead[0].exit_code} while starting:\n{dead[0].log_tail()}")
+
+    # -- following the run -------------------------------------------------------------------
+
+    def poll(self, timeout_s: float = 0.0) -> None:
+        """Handle what arrived (waiting up to ``timeout_s`` for the first item) and check children."""
+        item = self.mailbox.take(timeout_s) if timeout_s > 0 else None
+        items = ([item] if item else []) + self.mailbox.drain()
+        for item in items:
+            self._handle(item)
+        for child in self.children.values():
+            code = child.exit_code
+            if code is not None and not child.stopping and all(c["name"] != child.name for c in self.crashed):
+                self.crashed.append({"name": child.name, "kind": child.kind, "exit_code": code})
+
+    def _handle(self, item: tuple) -> None:
+        kind = item[0]
+        try:
+            if kind == "truth":
+                tick, ids, _roles, poses = codec.decode_truth(item[1])
+                self.scorer.add_truth(tick, ids, poses)
+            elif kind == "pose":
+                self.scorer.add_pose(codec.decode_pose(item[1]))
+            elif kind == "status":
+                status = codec.decode_status(item[1])
+                self.progress.state, self.progress.tick = status["state"], status["tick"]
+                self.progress.fixes, self.progress.detail = status["fixes"], status["detail"]
+            elif kind == "event":
+                event = codec.decode_event(item[1])
+                self.progress.events.append(event)
+                if event.get("rejections"):
+                    self.progress.rejections = dict(event["rejections"])
+            elif kind == "alive":
+                _, who, name = self.keys.parse(item[1])
+                (self.alive.add if item[2] else self.alive.discard)(f"{who}/{name}")
+        except (codec.CodecError, KeyExprError):
+            pass  # only this run's own processes publish here; nothing to act on
+
+    @property
+    def records(self) -> list[FixRecord]:
+        """Scored fixes so far, in arrival order."""
+        return self.scorer.records
+
+    @property
+    def fixes_expected(self) -> int:
+        return len(self.agents) * self.scenario.agent.fixes
+
+    @property
+    def finished(self) -> bool:
+        return self.progress.state in ("finished", "aborted")
+
+    def infrastructure_failure(self) -> dict | None:
+        """The first crashed router or medium, which ends any run."""
+        return next((c for c in self.crashed if c["kind"] in ("router", "medium")), None)
+
+    def wait_finished(self, timeout_s: float | None = None, on_progress=None) -> bool:
+        """Follow the run until the medium announces its end; False on timeout or a dead
+        router/medium. ``on_progress(launcher)`` is called as status arrives."""
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while not self.finished:
+            if self.infrastructure_failure() or (deadline and time.monotonic() > deadline):
+                return False
+            self.poll(0.25)
+            if on_progress:
+                on_progress(self)
+        drain_until = time.monotonic() + DRAIN_TIMEOUT_S
+        while time.monotonic() < drain_until and not all(
+            self.scorer.scored(r) >= n for r, n in self.progress.fixes.items()
+        ):
+            self.poll(0.1)
+        return True
+
+    # -- fault injection --------------------------------------------------------------------
+
+    def signal(self, name: str, signum: int) -> None:
+        """Send ``signum`` to process ``name`` (a robot id, ``medium``, ``recorder``, ``router``)."""
+        child = self.children[name]  # a fault, not a stop: if it exits, it is reported as crashed
+        child.paused = signum == signal.SIGSTOP or (child.paused and signum != signal.SIGCONT)
+        os.kill(child.popen.pid, signum)
+
+    # -- stopping -----------------------------------------------------------------------------
+
+    def stop(self) -> int:
+        """Stop every process in order; returns the launcher's exit code (idempotent)."""
+        if self.wall_end is None:
+            self.wall_end = time.monotonic()
+        if self.bus is not None and not self.bus.closed:
+            try:
+                self.bus.put(self.keys.control, codec.encode_control("shutdown"))
+            except Exception:  # the router may be the thing that died
+                pass
+        order = [
+            [c for c in self.children.values() if c.kind in ("robot", "medium")],
+            [c for c in self.children.values() if c.kind == "recorder"],
+            [c for c in self.children.values() if c.kind == "router"],
+        ]
+        for group in order:
+            self._stop_group(group)
+        if self.bus is not None:
+            self.poll(0.0)
+            self.bus.close()
+        self.poll(0.0)
+        return EXIT_FAILED if (self.crashed or self.progress.state != "finished") else EXIT_OK
+
+    def _stop_group(self, group: list[Child]) -> None:
+        for child in group:
+            child.stopping = True
+            if child.paused:
+                os.kill(child.popen.pid, signal.SIGCONT)
+            if child.kind == "router" and child.exit_code is None:
+                child.popen.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + EXIT_GRACE_S
+        for sig, grace in ((None, EXIT_GRACE_S), (signal.SIGTERM, TERM_GRACE_S), (signal.SIGKILL, TERM_GRACE_S)):
+            running = [c for c in group if c.exit_code is None]
+            if not running:
+                return
+            if sig is not None:
+                for child in running:
+                    child.popen.send_signal(sig)
+            deadline = time.monotonic() + grace
+            for child in running:
+                try:
+                    child.popen.wait(max(0.0, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    pass
+
+    # -- reporting ----------------------------------------------------------------------------
+
+    def summary(self) -> dict:
+        """The run's summary: scenario, seed, versions, every fix, every process."""
+
+        def version(dist: str) -> str | None:
+            try:
+                return metadata.version(dist)
+            except metadata.PackageNotFoundError:
+                return None
+
+        end = self.wall_end or time.monotonic()
+        return {
+            "scenario": self.scenario.name,
+            "source": self.scenario.source,
+            "overrides": list(self.overrides),
+            "seed": self.scenario.seed,
+            "run_id": self.run_id,
+            "state": self.progress.state,
+            "detail": self.progress.detail,
+            "ticks": self.progress.tick + 1 if self.progress.state != "starting" else 0,
+            "sim_time_s": self.progress.tick * self.scenario.dt_s,
+            "wall_time_s": end - self.wall_start,
+            "record": str(self.record),
+            "versions": {
+                "rssi-swarm": version("rssi-swarm"),
+                "eclipse-zenoh": version("eclipse-zenoh"),
+                "rerun-sdk": version("rerun-sdk"),
+                "numpy": version("numpy"),
+                "python": platform.python_version(),
+            },
+            "robots": [{"id": r.id, "role": r.role} for r in self.scenario.robots],
+            "fixes": [r.to_dict() for r in sorted(self.records, key=lambda r: (r.tick, r.robot))],
+            "per_robot": per_robot_table(self.records),
+            "processes": [c.describe() for c in self.children.values()],
+            "crashed": self.crashed,
+            "events": self.progress.events,
+            "rejections": self.progress.rejections,
+            "logs": str(self.log_dir),
+        }
+
+    def write_summary(self) -> dict:
+        summary = self.summary()
+        if self.summary_path is not None:
+            self.summary_path.write_text(json.dumps(summary, indent=2))
+        return summary
+
+
+def print_progress(launcher: Launcher, stream=sys.stderr, _state={"last": 0.0}) -> None:
+    """One progress line: fixes done / expected and the tick, redrawn on a terminal."""
+    now = time.monotonic()
+    tty = stream.isatty()
+    if now - _state["last"] < (0.2 if tty else 2.0):
+        return
+    _state["last"] = now
+    done = len(launcher.records)
+    line = f"[swarm {launcher.run_id}] tick {launcher.progress.tick:>7}  fixes {done}/{launcher.fixes_expected}"
+    stream.write(("\r" + line) if tty else (line + "\n"))
+    stream.flush()
+
+
+def launch(
+    scenario: str | None,
+    overrides: tuple[str, ...],
+    record: str,
+    summary: str | None,
+    realtime: float | None = None,
+    viewer_url: str | None = None,
+    out=sys.stdout,
+) -> int:
+    """The ``swarm launch`` command; returns its exit code."""
+    launcher = Launcher(scenario, overrides, record, summary, realtime=realtime, viewer_url=viewer_url)
+    interrupted: list[int] = []
+
+    def on_signal(signum, _frame):
+        interrupted.append(signum)
+        raise KeyboardInterrupt
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    code = EXIT_FAILED
+    try:
+        n = len(launcher.scenario.robots)
+        print(f"swarm: run {launcher.run_id}: {launcher.scenario.name}, {n} robots + router, medium, recorder", file=out)
+        launcher.start()
+        ok = launcher.wait_finished(on_progress=print_progress)
+        if sys.stderr.isatty():
+            sys.stderr.write("\n")
+        if not ok:
+            failed = launcher.infrastructure_failure()
+            if failed:
+                print(f"swarm: {failed['name']} died (exit code {failed['exit_code']}); the run cannot go on", file=out)
+    except KeyboardInterrupt:
+        print(f"\nswarm: interrupted by signal {interrupted[0] if interrupted else signal.SIGINT}; stopping", file=out)
+    except (TimeoutError, RuntimeError) as exc:
+        print(f"swarm: {exc}", file=out)
+    finally:
+        for s in (signal.SIGINT, signal.SIGTERM):  # a second Ctrl-C must not cut the shutdown short
+            signal.signal(s, signal.SIG_IGN)
+        code = launcher.stop()
+        summary_data = launcher.write_summary()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    print(format_table(summary_data["per_robot"]), file=out)
+    print(
+        f"swarm: {summary_data['state']} after {summary_data['ticks']} ticks "
+        f"({summary_data['sim_time_s']:.2f} s sim) in {summary_data['wall_time_s']:.1f} s wall; "
+        f"{len(launcher.children)} processes; recorded {launcher.record}",
+        file=out,
+    )
+    for crash in launcher.crashed:
+        child = launcher.children[crash["name"]]
+        print(f"swarm: {crash['kind']} {crash['name']} (pid {child.popen.pid}) exited with code {crash['exit_code']}; log: {child.log_path}", file=out)
+    if interrupted:
+        return EXIT_INTERRUPTED
+    return code

@@ -1,0 +1,90 @@
+"""What every swarm process shares: one mailbox for its main thread, clean stop on signals, a
+watchdog, and counted, rate-limited rejection of bad input."""
+
+from __future__ import annotations
+
+import logging
+import os
+import queue
+import signal
+import sys
+import threading
+import time
+from collections import Counter
+from typing import Any
+
+#: After a stop is requested, a process that has not exited within this many seconds is ended.
+STOP_GRACE_S = 4.0
+#: A rejection kind is logged at most once per this many seconds.
+REJECTION_LOG_INTERVAL_S = 5.0
+
+
+def setup_logging(name: str) -> logging.Logger:
+    """Log lines to stderr as ``name: message``."""
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr, format=f"%(asctime)s {name}: %(message)s")
+    return logging.getLogger(name)
+
+
+class Mailbox:
+    """A thread-safe queue of ``(kind, *args)`` items, fed by bus callbacks and signals."""
+
+    def __init__(self) -> None:
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+
+    def post(self, *item: Any) -> None:
+        self._queue.put(item)
+
+    def take(self, timeout_s: float | None) -> tuple | None:
+        """The next item, or None after ``timeout_s`` seconds."""
+        try:
+            return self._queue.get(timeout=timeout_s)
+        except queue.Empty:
+            return None
+
+    def drain(self) -> list[tuple]:
+        """Every item already queued, without waiting."""
+        items = []
+        while True:
+            try:
+                items.append(self._queue.get_nowait())
+            except queue.Empty:
+                return items
+
+
+def stop_on_signals(mailbox: Mailbox) -> None:
+    """Post ``("signal", signum)`` on SIGINT/SIGTERM and arm the watchdog."""
+
+    def handler(signum, _frame) -> None:
+        mailbox.post("signal", signum)
+        arm_watchdog()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+def arm_watchdog(grace_s: float = STOP_GRACE_S, code: int = 3) -> None:
+    """End the process ``grace_s`` seconds from now, whatever it is doing then.
+
+    A stopping process may hang in a library (undeclaring with its router gone); this makes
+    'stops within the grace period' a guarantee rather than a hope.
+    """
+    timer = threading.Timer(grace_s, lambda: os._exit(code))
+    timer.daemon = True
+    timer.start()
+
+
+class Rejections:
+    """Counts rejected input per kind and logs each kind at most once per interval."""
+
+    def __init__(self, log: logging.Logger, interval_s: float = REJECTION_LOG_INTERVAL_S) -> None:
+        self.counts: Counter[str] = Counter()
+        self._log = log
+        self._interval = interval_s
+        self._last: dict[str, float] = {}
+
+    def reject(self, kind: str, detail: str) -> None:
+        self.counts[kind] += 1
+        now = time.monotonic()
+        if now - self._last.get(kind, -1e9) >= self._interval:
+            self._last[kind] = now
+            self._log.warning("rejected %s (%d so far): %s", kind, self.counts[kind], detail)
