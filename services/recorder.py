@@ -185,3 +185,46 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, conn
         rec.disconnect()
     log.info("wrote %s (%d fixes)", output, len(recorder.scorer.records))
     return EXIT_OK
+
+
+class Session:
+    """A recorded ``.rrd`` read back: per entity path, its rows on the ``tick`` timeline.
+
+    ``rows(path)`` counts temporal rows; ``column(path, component)`` lists a component's values
+    (e.g. ``"Scalars:scalars"``, ``"Points3D:positions"``, ``"TextLog:text"``) in tick order.
+    """
+
+    def __init__(self, path: str) -> None:
+        reader = rr.chunk.RrdReader(path)
+        self.recordings = [(s.application_id, s.recording_id) for s in reader.recordings()]
+        self._data: dict[str, list[tuple[int, dict]]] = {}
+        for chunk in reader.stream().to_chunks():
+            if chunk.is_static:
+                continue
+            batch = chunk.to_record_batch()
+            ticks = batch.column("tick").to_pylist() if "tick" in batch.column_names else [None] * batch.num_rows
+            components = [c for c in batch.column_names if ":" in c and not c.startswith("rerun.")]
+            columns = {c: batch.column(c).to_pylist() for c in components}
+            rows = self._data.setdefault(chunk.entity_path, [])
+            for i, tick in enumerate(ticks):
+                rows.append((tick, {c: columns[c][i] for c in components}))
+        for rows in self._data.values():
+            rows.sort(key=lambda row: -1 if row[0] is None else row[0])
+
+    @property
+    def entities(self) -> list[str]:
+        return sorted(self._data)
+
+    def rows(self, path: str) -> int:
+        return len(self._data.get(path, []))
+
+    def ticks(self, path: str) -> list[int]:
+        return [tick for tick, _ in self._data.get(path, [])]
+
+    def column(self, path: str, component: str) -> list:
+        return [values.get(component) for _, values in self._data.get(path, []) if component in values]
+
+
+def read_session(path: str) -> Session:
+    """Read a recorded session back (no viewer, no extra dependencies)."""
+    return Session(path)

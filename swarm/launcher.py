@@ -153,11 +153,15 @@ class Launcher:
             args += ["--set", item]
         return args
 
-    def start(self, timeout_s: float = 60.0) -> None:
-        """Start every process and return once all of them are up (liveliness)."""
+    def start(self, timeout_s: float = 60.0, announce=None) -> None:
+        """Start every process and return once all of them are up (liveliness).
+
+        ``announce()`` is called once the router's endpoint is known."""
         port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{port}"
         self._spawn("router", "router", ["router", "--listen", self.endpoint])
+        if announce:
+            announce()
         self.bus = Bus(BusConfig(connect=(self.endpoint,), connect_timeout_ms=int(timeout_s * 1000)))
         post = self.mailbox.post
         self.bus.subscribe(self.keys.truth, lambda _k, p: post("truth", p))
@@ -393,8 +397,9 @@ def launch(
     code = EXIT_FAILED
     try:
         n = len(launcher.scenario.robots)
-        print(f"swarm: run {launcher.run_id}: {launcher.scenario.name}, {n} robots + router, medium, recorder", file=out)
-        launcher.start()
+        launcher.start(announce=lambda: print(
+            f"swarm: run {launcher.run_id} on {launcher.endpoint}: {launcher.scenario.name}, "
+            f"{n} robots + router, medium, recorder; logs in {launcher.log_dir}", file=out, flush=True))
         ok = launcher.wait_finished(on_progress=print_progress)
         if sys.stderr.isatty():
             sys.stderr.write("\n")

@@ -1,0 +1,165 @@
+"""Real multi-process runs on loopback: router, medium, recorder and one process per robot."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from services.recorder import read_session
+from swarm import codec
+from swarm.bus import intersects
+from swarm.config import load_scenario
+from swarm.keys import Keys
+from swarm.sim import run_batch
+
+pytestmark = pytest.mark.integration
+
+FEW_FIXES = ["agent.fixes=4"]
+
+
+def rrd_verify(path) -> subprocess.CompletedProcess:
+    rerun = os.path.join(os.path.dirname(sys.executable), "rerun")
+    return subprocess.run([rerun, "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60)
+
+
+def test_default_run_records_everything_and_matches_the_batch_simulator(swarm_launch):
+    run = swarm_launch(overrides=FEW_FIXES)
+    assert run.wait_finished(timeout_s=120)
+    assert run.stop() == 0
+    summary = run.summary
+    agents = [r["id"] for r in summary["robots"] if r["role"] == "agent"]
+    assert summary["state"] == "finished"
+    assert len(summary["fixes"]) == 4 * len(agents)
+    assert {p["name"] for p in summary["processes"]} == {"router", "medium", "recorder", "A", "B", "C", "r1", "r2"}
+    assert all(p["exit_code"] == 0 for p in summary["processes"]), summary["processes"]
+
+    # The recording: verified by rerun, and holding what the summary says.
+    assert rrd_verify(run.record).returncode == 0
+    session = read_session(str(run.record))
+    assert session.recordings == [("rssi-swarm", run.run_id)]
+    for agent in agents:
+        mine = [f for f in summary["fixes"] if f["robot"] == agent]
+        assert session.rows(f"/world/robots/{agent}/estimate") == len(mine)
+        assert session.rows(f"/world/robots/{agent}/truth") == summary["ticks"]
+        errors = session.column(f"/metrics/error/{agent}", "Scalars:scalars")
+        assert np.allclose(np.ravel(errors), [f["error_m"] for f in mine], rtol=0, atol=1e-12)
+        assert session.ticks(f"/metrics/error/{agent}") == [f["tick"] for f in mine]
+        estimates = np.array(session.column(f"/world/robots/{agent}/estimate", "Points3D:positions")).reshape(-1, 3)
+        assert np.allclose(estimates, [f["estimate"] for f in mine], atol=1e-5)  # rerun stores float32
+    for beacon in ("A", "B", "C"):
+        assert session.rows(f"/world/beacons/{beacon}") == 1
+    events = " ".join(text for row in session.column("/events", "TextLog:text") for text in row)
+    assert "[start]" in events and "[finished]" in events
+
+    # Determinism contract: the same scenario and seed through the batch simulator.
+    batch = run_batch(load_scenario(overrides=FEW_FIXES))
+    assert batch.ticks == summary["ticks"]
+    distributed = sorted(summary["fixes"], key=lambda f: (f["tick"], f["robot"]))
+    in_process = sorted((r.to_dict() for r in batch.fixes), key=lambda f: (f["tick"], f["robot"]))
+    assert [(f["robot"], f["tick"]) for f in distributed] == [(f["robot"], f["tick"]) for f in in_process]
+    for d, b in zip(distributed, in_process):
+        assert np.allclose(d["estimate"], b["estimate"], rtol=0, atol=1e-9)
+        assert abs(d["heading_rad"] - b["heading_rad"]) <= 1e-9
+        assert d["truth"] == b["truth"]
+
+
+def test_a_killed_agent_is_dropped_and_reported(swarm_launch):
+    run = swarm_launch(overrides=["agent.fixes=6"])
+    run.wait_for_fixes(1, robot="r2")
+    run.kill("r2")
+    assert run.wait_finished(timeout_s=120)
+    assert run.stop() == 1
+    summary = run.summary
+    assert summary["state"] == "finished"
+    assert [c["name"] for c in summary["crashed"]] == ["r2"]
+    assert summary["crashed"][0]["exit_code"] == -signal.SIGKILL
+    assert len([f for f in summary["fixes"] if f["robot"] == "r1"]) == 6
+    assert any(e["kind"] == "robot-lost" and e["robot"] == "r2" for e in summary["events"])
+    assert rrd_verify(run.record).returncode == 0
+
+
+def test_two_runs_at_once_do_not_hear_each_other(swarm_launch, bus_to):
+    first = swarm_launch(overrides=FEW_FIXES + ["seed=1"])
+    second = swarm_launch(overrides=FEW_FIXES + ["seed=2"])
+    assert first.run_id != second.run_id
+    # Listen to everything on the first run's router: nothing of the second run may appear.
+    heard = []
+    bus = bus_to(first.endpoint)
+    bus.subscribe("swarm/**", lambda key, _p: heard.append(key))
+    assert first.wait_finished(120) and second.wait_finished(120)
+    assert first.stop() == 0 and second.stop() == 0
+    assert heard and all(k.startswith(f"swarm/{first.run_id}/") for k in heard)
+    for run, seed in ((first, 1), (second, 2)):
+        batch = run_batch(load_scenario(overrides=FEW_FIXES + [f"seed={seed}"]))
+        assert [f["estimate"] for f in sorted(run.summary["fixes"], key=lambda f: (f["tick"], f["robot"]))] == [
+            f.to_dict()["estimate"] for f in sorted(batch.fixes, key=lambda f: (f.tick, f.robot))
+        ]
+
+
+def test_a_robot_process_subscribes_to_nothing_that_carries_truth(swarm_launch, bus_to):
+    run = swarm_launch(overrides=FEW_FIXES)
+    keys = Keys(run.run_id)
+    bus = bus_to(run.endpoint)
+    robots = [r.id for r in load_scenario().robots]
+    for robot in robots:
+        replies = bus.query(keys.introspect(robot), timeout_s=5)
+        assert len(replies) == 1, robot
+        subscriptions = codec.decode_names(replies[0][1], "introspect")
+        assert keys.rx(robot) in subscriptions
+        for key in subscriptions:
+            key = key.removeprefix("liveliness:")
+            for forbidden in (keys.truth, keys.rx("*"), keys.pose("*"), keys.tx("*", "*"), keys.report("*")):
+                if forbidden == keys.rx("*") and key == keys.rx(robot):
+                    continue
+                assert not intersects(key, forbidden), (robot, key, forbidden)
+    # What a robot is told at start holds no pose of anyone.
+    spec = bus.query(keys.spec("r1"), timeout_s=5)[0][1]
+    text = json.dumps(codec.unpack(spec, "spec"), default=str)
+    assert "position" not in text.replace("receiver_positions", "") and "heading_deg" not in text
+    # The medium, which does hold truth, is the one publishing it.
+    medium = codec.decode_names(bus.query(keys.introspect("medium"), timeout_s=5)[0][1], "introspect")
+    assert not any(intersects(k.removeprefix("liveliness:"), keys.truth) for k in medium)
+    run.wait_finished(120)
+
+
+def test_sigint_stops_everything_within_5_s_and_the_recording_verifies(tmp_path, bus_to):
+    record, summary = tmp_path / "s.rrd", tmp_path / "s.json"
+    launcher = subprocess.Popen(
+        [sys.executable, "-m", "swarm.cli", "launch", "--record", str(record), "--summary", str(summary),
+         "--set", "agent.fixes=50"],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    )
+    try:
+        first = launcher.stdout.readline()
+        assert first.startswith("swarm: run "), first
+        run_id, endpoint = first.split()[2], first.split()[4].rstrip(":")
+        keys = Keys(run_id)
+        bus = bus_to(endpoint)
+        running = []
+        bus.subscribe(keys.status, lambda _k, p: running.append(codec.decode_status(p)["state"] == "running"))
+        deadline = time.monotonic() + 60
+        while not any(running):  # the run is ticking
+            assert time.monotonic() < deadline, "the run never started"
+            time.sleep(0.05)
+        bus.close()
+        launcher.send_signal(signal.SIGINT)
+        started = time.monotonic()
+        launcher.wait(timeout=10)
+        elapsed = time.monotonic() - started
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+            launcher.wait()
+    assert elapsed < 5.0
+    assert launcher.returncode == 130
+    data = json.loads(summary.read_text())
+    assert data["state"] == "aborted"
+    for process in data["processes"]:
+        with pytest.raises(ProcessLookupError):
+            os.kill(process["pid"], 0)
+    assert rrd_verify(record).returncode == 0
