@@ -108,6 +108,7 @@ def encode_inbox(inbox: Inbox) -> bytes:
             "rd": readings.tobytes(),
             "shape": list(readings.shape),
             "coords": {r: list(c) for r, c in inbox.coordinates.items()},
+            "ranges": {r: list(c) for r, c in inbox.ranges.items()},
             "odo": list(inbox.odometry),
         },
     )
@@ -119,7 +120,7 @@ def decode_inbox(payload: bytes) -> Inbox:
     sender, role = _name_list(d, "snd"), _name_list(d, "role")
     if readings.ndim != 2 or not (len(sender) == len(role) == readings.shape[0]):
         raise CodecError("field", "rd: rows do not match senders")
-    coords = _field(d, "coords", dict)
+    coords, ranges = _field(d, "coords", dict), _field(d, "ranges", dict)
     return Inbox(
         tick=_field(d, "tick", int),
         channel=_field(d, "ch", int),
@@ -127,6 +128,7 @@ def decode_inbox(payload: bytes) -> Inbox:
         role=role,
         readings=readings,
         coordinates={str(r): _floats(c, f"coords.{r}", 3) for r, c in coords.items()},
+        ranges={str(r): _floats(c, f"ranges.{r}", 3) for r, c in ranges.items()},
         odometry=_floats(d.get("odo"), "odo", 2),
     )
 
@@ -179,6 +181,7 @@ def encode_burst(robot: str, tick: int, seq: int, burst: Burst) -> bytes:
             "kind": burst.kind,
             "role": burst.role,
             "coords": None if burst.coordinates is None else list(burst.coordinates),
+            "ranges": None if burst.ranges is None else list(burst.ranges),
         },
     )
 
@@ -189,13 +192,14 @@ def decode_burst(payload: bytes) -> tuple[str, int, int, Burst]:
     slots = _field(d, "slots", list)
     if not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in slots):
         raise CodecError("field", "slots: expected non-negative integers")
-    coords = d.get("coords")
+    coords, ranges = d.get("coords"), d.get("ranges")
     burst = Burst(
         channel=_field(d, "ch", int),
         slots=tuple(slots),
         kind=_field(d, "kind", str),
         role=_field(d, "role", str),
         coordinates=None if coords is None else _floats(coords, "coords", 3),
+        ranges=None if ranges is None else _floats(ranges, "ranges", 3),
     )
     return _field(d, "robot", str), _field(d, "tick", int), _field(d, "seq", int), burst
 

@@ -70,10 +70,18 @@ class RadioConfig:
 
 @dataclass(frozen=True)
 class BeaconsConfig:
-    """Beacons transmit ``packet_rate_hz`` packets per second on their channel (slot-aligned)."""
+    """Beacons transmit ``packet_rate_hz`` packets per second on their channel (slot-aligned).
+
+    With ``survey``, the beacons first measure each other (``survey_packets`` packets averaged
+    per other beacon, at their centre receivers), share those ranges in their packets, fix the
+    triangle's geometry and from then on announce their global coordinates in every packet: the
+    information the ``surveyed`` localizer needs.
+    """
 
     packet_rate_hz: float = 1000.0
     tx_power: float = 1.0
+    survey: bool = False
+    survey_packets: int = 2000
 
 
 @dataclass(frozen=True)
@@ -81,8 +89,9 @@ class MotionConfig:
     """How an agent moves between fixes.
 
     ``random``: turn toward a random target in ``arena`` (``[xmin, ymin, xmax, ymax]``, global
-    frame, chosen from its own fix) and drive there. ``line``: drive ``step_m`` straight ahead
-    after every ``fixes_per_stop`` fixes. ``static``: never move.
+    frame, chosen from its own fix) and drive toward it, at most ``max_step_m`` (so that a bad fix
+    cannot send the robot far away). ``line``: drive ``step_m`` straight ahead after every
+    ``fixes_per_stop`` fixes. ``static``: never move.
     """
 
     mode: Literal["random", "line", "static"] = "random"
@@ -92,6 +101,7 @@ class MotionConfig:
     step_m: float = 0.5
     fixes_per_stop: int = 1
     odometry_sigma: float = 0.01
+    max_step_m: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -310,6 +320,7 @@ def _check(scenario: Scenario) -> None:
         f"{scenario.beacons.packet_rate_hz:g} Hz needs more than slots_per_tick = {scenario.slots_per_tick} per tick",
     )
     at_least("beacons.tx_power", scenario.beacons.tx_power, 0.0, strict=True)
+    at_least("beacons.survey_packets", scenario.beacons.survey_packets, 1)
 
     agent = scenario.agent
     at_least("agent.packets_per_source", agent.packets_per_source, 1)
@@ -320,6 +331,12 @@ def _check(scenario: Scenario) -> None:
     at_least("agent.motion.step_m", motion.step_m, 0.0)
     at_least("agent.motion.fixes_per_stop", motion.fixes_per_stop, 1)
     at_least("agent.motion.odometry_sigma", motion.odometry_sigma, 0.0)
+    at_least("agent.motion.max_step_m", motion.max_step_m, 0.0, strict=True)
+    require(
+        agent.localizer != "surveyed" or scenario.beacons.survey,
+        "agent.localizer",
+        "'surveyed' needs the beacons' coordinates: set beacons.survey = true",
+    )
     xmin, ymin, xmax, ymax = motion.arena
     require(xmin < xmax and ymin < ymax, "agent.motion.arena", "must be [xmin, ymin, xmax, ymax] with min < max")
 

@@ -25,8 +25,9 @@ RADIO_OFF = -1
 class Burst:
     """Packets a robot sends on one channel during one tick, one per slot in ``slots``.
 
-    ``kind`` is ``"beacon"`` (then ``role`` is ``"A"``, ``"B"`` or ``"C"`` and ``coordinates``
-    the beacon's global position when it knows it) or ``"chatter"``.
+    ``kind`` is ``"beacon"`` (then ``role`` is ``"A"``, ``"B"`` or ``"C"``, ``coordinates`` the
+    beacon's global position once its survey fixed it, and ``ranges`` its surveyed distances to
+    beacons A, B, C in metres, 0 to itself) or ``"chatter"``.
     """
 
     channel: int
@@ -34,6 +35,7 @@ class Burst:
     kind: str = "beacon"
     role: str = ""
     coordinates: tuple[float, float, float] | None = None
+    ranges: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -58,8 +60,8 @@ class Inbox:
     """What a robot's radio and odometry gave it for the tick before ``tick``.
 
     Packet ``i`` came from ``sender[i]`` (``role[i]`` is its beacon role or ``""``) and read
-    ``readings[i, j]`` at receiver ``j`` of the robot's layout; ``coordinates`` holds the global
-    coordinates beacons announced in those packets. ``odometry`` is the noisy
+    ``readings[i, j]`` at receiver ``j`` of the robot's layout; ``coordinates`` and ``ranges`` hold
+    what beacons announced in those packets, per role. ``odometry`` is the noisy
     ``(distance m, heading change rad)`` the robot's wheels measured.
     """
 
@@ -69,6 +71,7 @@ class Inbox:
     role: tuple[str, ...] = ()
     readings: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     coordinates: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    ranges: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     odometry: tuple[float, float] = (0.0, 0.0)
 
 

@@ -20,6 +20,7 @@ from .config import BEACON_ROLE_NAMES, Scenario, signal_model
 from .estimators import BEACON_ROLES, BeaconObservation, Fix, Measurement, get_estimator
 from .messages import RADIO_OFF, Burst, Inbox, PoseReport, Report, RobotSpec
 from .rng import Stream, name_key
+from .survey import SurveyError, beacon_coordinates
 
 
 def robot_spec(scenario: Scenario, robot_id: str) -> RobotSpec:
@@ -60,25 +61,90 @@ def packets_in_tick(rate_hz: float, dt_s: float, tick: int) -> int:
 
 
 class BeaconProgram:
-    """A beacon stands still and transmits its role on its own channel every tick."""
+    """A beacon stands still and transmits its role on its own channel every tick.
+
+    With ``beacons.survey`` it first surveys (:mod:`swarm.survey`): it tunes to each other
+    beacon's channel in turn and averages ``survey_packets`` packets at its centre receiver
+    ("measure"), then announces its two ranges in its packets and listens until it has heard
+    both others' ranges ("share"); from then on every packet carries its global coordinates.
+    It transmits throughout (a separate transceiver from its receivers).
+    """
 
     def __init__(self, spec: RobotSpec) -> None:
         if spec.role not in BEACON_ROLE_NAMES or spec.channel is None:
             raise ValueError(f"{spec.id}: a beacon needs a beacon role and a channel")
         self.spec = spec
         self.role = spec.role[-1]
+        self.others = [r for r in BEACON_ROLES if r != self.role]
         self.coordinates: tuple[float, float, float] | None = None
+        self.phase = "measure" if spec.beacons.survey else "serve"
+        self.target = 0
+        layout = spec.layout
+        centre = np.flatnonzero(np.all(layout.positions == 0.0, axis=1))
+        self._centre = int(centre[0]) if len(centre) else int(np.argmin(np.linalg.norm(layout.positions, axis=1)))
+        self._model = signal_model(spec.radio)
+        self._sums = {r: [0.0, 0] for r in self.others}
+        self.ranges: tuple[float, float, float] | None = None
+        self._heard: dict[str, tuple[float, float, float]] = {}
+        #: Why the survey failed, if it did (the beacon then serves without coordinates).
+        self.survey_failure: str | None = None
 
     @property
     def done(self) -> bool:
-        """Beacons serve until the run ends."""
+        """Beacons serve until the run ends; they never hold the run up."""
         return True
 
     def step(self, inbox: Inbox) -> Step:
-        """Transmit this tick's packets on the beacon channel."""
+        """Survey if still surveying; transmit this tick's packets on the beacon channel."""
+        channel = RADIO_OFF
+        if self.phase == "measure":
+            channel = self._measure(inbox)
+        if self.phase == "share":
+            channel = self._share(inbox)
         n = packets_in_tick(self.spec.beacons.packet_rate_hz, self.spec.dt_s, inbox.tick)
-        bursts = (Burst(self.spec.channel, tuple(range(n)), "beacon", self.role, self.coordinates),) if n else ()
-        return Step(Report(self.spec.id, inbox.tick, RADIO_OFF, bursts, done=True))
+        burst = Burst(self.spec.channel, tuple(range(n)), "beacon", self.role, self.coordinates, self.ranges)
+        return Step(Report(self.spec.id, inbox.tick, channel, (burst,) if n else (), done=True))
+
+    def _measure(self, inbox: Inbox) -> int:
+        role = self.others[self.target]
+        if inbox.channel == self.spec.beacon_channels[role] and inbox.role:
+            mine = np.array([r == role for r in inbox.role])
+            values = np.asarray(inbox.readings, dtype=float)[mine, self._centre] if mine.any() else np.zeros(0)
+            values = values[np.isfinite(values)]
+            self._sums[role][0] += float(values.sum())
+            self._sums[role][1] += len(values)
+        if self._sums[role][1] >= self.spec.beacons.survey_packets:
+            self.target += 1
+            if self.target == len(self.others):
+                self._finish_measuring()
+                return self._share_channel()
+        return self.spec.beacon_channels[self.others[self.target]]
+
+    def _finish_measuring(self) -> None:
+        ranges = {self.role: 0.0}
+        for role, (total, count) in self._sums.items():
+            mean = total / count
+            ranges[role] = float(self._model.range_from_reading(mean)) if self._model.valid_reading(mean) else math.nan
+        self.ranges = tuple(ranges[r] for r in BEACON_ROLES)
+        self._heard[self.role] = self.ranges
+        self.phase = "share"
+
+    def _share_channel(self) -> int:
+        missing = [r for r in self.others if r not in self._heard]
+        return self.spec.beacon_channels[missing[0]] if missing else RADIO_OFF
+
+    def _share(self, inbox: Inbox) -> int:
+        for role, ranges in inbox.ranges.items():
+            if role in self.others:
+                self._heard[role] = tuple(ranges)
+        if all(r in self._heard for r in BEACON_ROLES):
+            try:
+                self.coordinates = beacon_coordinates(self._heard)[self.role]
+            except SurveyError as exc:
+                self.survey_failure = str(exc)
+            self.phase = "serve"
+            return RADIO_OFF
+        return self._share_channel()
 
 
 @dataclass
@@ -124,6 +190,7 @@ class AgentProgram:
         self.model = signal_model(spec.radio)
         self.estimator = get_estimator(spec.agent.localizer)
         self.state = AgentState(accumulators={r: _Accumulator.empty(self.layout.size) for r in BEACON_ROLES})
+        self._needs_coordinates = spec.agent.localizer == "surveyed"
         self._key = name_key(spec.id)
         self._motion = Stream(spec.seed, "motion")
         self._chatter = Stream(spec.seed, "chatter")
@@ -157,6 +224,8 @@ class AgentProgram:
         role = BEACON_ROLES[self.state.target]
         if inbox.channel != self.spec.beacon_channels[role] or not inbox.role:
             return
+        if self._needs_coordinates and role not in inbox.coordinates:
+            return  # the beacons are still surveying: these packets cannot be used yet
         mine = np.array([r == role for r in inbox.role])
         if not mine.any():
             return
@@ -208,7 +277,7 @@ class AgentProgram:
             target = np.array([xmin + u[0] * (xmax - xmin), ymin + u[1] * (ymax - ymin)])
             delta = target - fix.position[:2]
             turn = math.remainder(math.atan2(delta[1], delta[0]) - fix.heading, 2 * math.pi)
-            distance = float(np.hypot(*delta))
+            distance = min(float(np.hypot(*delta)), motion.max_step_m)
         else:  # lost: a random turn and a short hop, then try again
             turn, distance = (u[0] * 2 - 1) * math.pi, 0.5 * u[1]
         return _segments(turn, distance, motion, dt)

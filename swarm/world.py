@@ -87,6 +87,7 @@ class World:
             senders = tuple(self.ids[tx.sender[p]] for p in packets)
             roles = tuple(bursts[p].role for p in packets)
             coords = {bursts[p].role: bursts[p].coordinates for p in packets if bursts[p].coordinates is not None}
+            ranges = {bursts[p].role: bursts[p].ranges for p in packets if bursts[p].ranges is not None}
             inboxes[self.ids[i]] = Inbox(
                 tick=tick + 1,
                 channel=int(channel[i]),
@@ -94,6 +95,7 @@ class World:
                 role=roles,
                 readings=readings,
                 coordinates=coords,
+                ranges=ranges,
                 odometry=odometry[i],
             )
         self.tick = tick + 1

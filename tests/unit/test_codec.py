@@ -18,12 +18,14 @@ GOLDEN_REPORT = bytes.fromhex(
     "000000000000cbbfd0000000000000a5666978657303a4646f6e65c2"
 )
 GOLDEN_BURST = bytes.fromhex(
-    "8aa17601a16ba27478a5726f626f74a142a47469636b07a373657100a2636802a5736c6f747393000102a46b696e64a6"
+    "8ba17601a16ba27478a5726f626f74a142a47469636b07a373657100a2636802a5736c6f747393000102a46b696e64a6"
     "626561636f6ea4726f6c65a142a6636f6f72647393cb4010000000000000cb0000000000000000cb0000000000000000"
+    "a672616e676573c0"
 )
 GOLDEN_INBOX = bytes.fromhex(
-    "8aa17601a16ba5696e626f78a47469636b05a2636801a3736e6491a141a4726f6c6591a141a27264c410000000000000"
-    "d03f000000000000e03fa57368617065920102a6636f6f72647380a36f646f92cb0000000000000000cb0000000000000000"
+    "8ba17601a16ba5696e626f78a47469636b05a2636801a3736e6491a141a4726f6c6591a141a27264c410000000000000"
+    "d03f000000000000e03fa57368617065920102a6636f6f72647380a672616e67657380a36f646f92cb00000000000000"
+    "00cb0000000000000000"
 )
 GOLDEN_POSE = bytes.fromhex(
     "8ba17601a16ba4706f7365a5726f626f74a27231a47469636b1ea5696e64657800a66d6574686f64a57061706572a370"
@@ -49,7 +51,7 @@ def test_burst_golden_bytes():
 
 
 def test_inbox_golden_bytes():
-    inbox = Inbox(5, 1, ("A",), ("A",), np.array([[0.25, 0.5]]), {}, (0.0, 0.0))
+    inbox = Inbox(5, 1, ("A",), ("A",), np.array([[0.25, 0.5]]), {}, {}, (0.0, 0.0))
     assert codec.encode_inbox(inbox) == GOLDEN_INBOX
     decoded = codec.decode_inbox(GOLDEN_INBOX)
     assert decoded.readings.tolist() == [[0.25, 0.5]] and decoded.sender == ("A",)
@@ -70,7 +72,7 @@ def test_control_golden_bytes():
 def test_floats_cross_the_wire_bit_for_bit():
     rng = np.random.default_rng(1)
     readings = rng.normal(size=(7, 5)) * 10.0 ** rng.integers(-300, 300, size=(7, 5))
-    inbox = Inbox(3, 2, tuple("ABCABCA"), tuple("ABCABCA"), readings, {"B": (4.0, 1e-300, -0.0)}, (0.1, 0.2))
+    inbox = Inbox(3, 2, tuple("ABCABCA"), tuple("ABCABCA"), readings, {"B": (4.0, 1e-300, -0.0)}, {}, (0.1, 0.2))
     decoded = codec.decode_inbox(codec.encode_inbox(inbox))
     assert decoded.readings.tobytes() == readings.tobytes()
     assert decoded.coordinates == {"B": (4.0, 1e-300, -0.0)}

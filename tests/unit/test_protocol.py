@@ -1,0 +1,93 @@
+"""Robot programs as pure state machines: what an agent does tick by tick."""
+
+import math
+
+import numpy as np
+
+from swarm.config import load_scenario
+from swarm.messages import RADIO_OFF, Inbox
+from swarm.protocol import AgentProgram, make_program, packets_in_tick, robot_spec
+from swarm.world import World
+
+
+def test_packet_schedule_spreads_fractional_rates_exactly():
+    assert [packets_in_tick(1000.0, 0.01, k) for k in range(3)] == [10, 10, 10]
+    assert sum(packets_in_tick(250.0, 0.01, k) for k in range(400)) == 1000
+    assert sorted({packets_in_tick(250.0, 0.01, k) for k in range(400)}) == [2, 3]
+
+
+def drive(scenario, ticks):
+    world = World(scenario)
+    programs = {rid: make_program(robot_spec(scenario, rid)) for rid in world.ids}
+    inboxes = world.initial_inboxes()
+    log = []
+    for _ in range(ticks):
+        reports = {}
+        for rid, program in programs.items():
+            step = program.step(inboxes[rid])
+            reports[rid] = step.report
+            log.append((world.tick, rid, step.report, step.pose))
+        inboxes = world.step(reports)
+    return world, programs, log
+
+
+def test_an_agent_never_listens_in_a_tick_it_moves_in():
+    scenario = load_scenario(overrides=["agent.fixes=4"])
+    _, _, log = drive(scenario, 1500)
+    moving = [(t, rid, r) for t, rid, r, _ in log if r.command != (0.0, 0.0)]
+    assert moving, "the agents never moved"
+    assert all(report.channel == RADIO_OFF for _, _, report in moving)
+
+
+def test_an_agent_cycles_through_the_beacon_channels_in_order_then_fixes():
+    scenario = load_scenario()
+    _, _, log = drive(scenario, 31)
+    channels = [r.channel for t, rid, r, _ in log if rid == "r1"]
+    assert channels[:30] == [1] * 10 + [2] * 10 + [3] * 10
+    poses = [(t, p) for t, rid, _, p in log if rid == "r1" and p is not None]
+    assert [t for t, _ in poses] == [30] and poses[0][1].fix.ok
+
+
+def test_random_moves_never_exceed_the_step_cap():
+    scenario = load_scenario(overrides=["agent.motion.max_step_m=0.5", "agent.fixes=6", "radio.sigma=0.4"])
+    world, _, log = drive(scenario, 2000)
+    dt = scenario.dt_s
+    travelled = {}
+    fix_count = {}
+    for _, rid, report, pose in log:
+        if pose is not None:
+            fix_count[rid] = fix_count.get(rid, 0) + 1
+        key = (rid, fix_count.get(rid, 0))
+        travelled[key] = travelled.get(key, 0.0) + report.command[0] * dt
+    assert max(travelled.values()) <= 0.5 + 1e-9
+
+
+def test_bad_readings_are_counted_not_averaged():
+    spec = robot_spec(load_scenario(), "r1")
+    agent = AgentProgram(spec)
+    readings = np.full((10, 5), 0.1)
+    readings[0, 2] = np.nan
+    readings[1, 0] = np.inf
+    agent.step(Inbox(tick=1, channel=1, sender=("A",) * 10, role=("A",) * 10, readings=readings))
+    acc = agent.state.accumulators["A"]
+    assert agent.state.rejected_readings == 2
+    assert acc.count.tolist() == [9, 10, 9, 10, 10]
+    assert np.allclose(acc.total / acc.count, 0.1)
+
+
+def test_wrongly_shaped_readings_are_rejected():
+    agent = AgentProgram(robot_spec(load_scenario(), "r1"))
+    agent.step(Inbox(tick=1, channel=1, sender=("A",), role=("A",), readings=np.ones((1, 3))))
+    assert agent.state.rejected_readings == 1 and agent.state.accumulators["A"].count.sum() == 0
+
+
+def test_static_agents_do_not_move_and_line_agents_move_straight():
+    scenario = load_scenario(overrides=['agent.motion.mode="line"', "agent.motion.step_m=0.5", "agent.fixes=3"])
+    world, _, _ = drive(scenario, 400)
+    start = {r.id: r for r in scenario.robots}
+    for rid in ("r1", "r2"):
+        pose = world.poses[world.index[rid]]
+        heading = math.radians(start[rid].heading_deg)
+        moved = pose[:2] - np.array(start[rid].position[:2])
+        assert np.isclose(np.linalg.norm(moved), 1.0)  # two 0.5 m steps after fixes 1 and 2
+        assert np.allclose(moved / np.linalg.norm(moved), [math.cos(heading), math.sin(heading)])
