@@ -124,16 +124,14 @@ class Recorder:
         return self.finished and all(self.scorer.scored(r) >= n for r, n in self.expected.items())
 
 
-def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, connect_url: str | None = None) -> int:
-    """Record run ``run`` into ``output`` (and stream to a viewer at ``connect_url``)."""
+def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, viewer_urls: list[str] = ()) -> int:
+    """Record run ``run`` into ``output`` (and stream to the Rerun viewers at ``viewer_urls``)."""
     log = setup_logging("recorder")
     keys = Keys(run)
     mailbox = Mailbox()
     stop_on_signals(mailbox)
     rec = rr.RecordingStream(APP_ID, recording_id=run)
-    sinks = [rr.FileSink(output)]
-    if connect_url:
-        sinks.append(rr.GrpcSink(connect_url))
+    sinks = [rr.FileSink(output)] + [rr.GrpcSink(url) for url in viewer_urls]
     rec.set_sinks(*sinks)
     recorder = Recorder(rec, dt_s)
     try:

@@ -36,8 +36,16 @@ def _bus_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lease-ms", type=int, default=None, help="liveliness lease of this process's session")
 
 
+def _split_connect(args) -> tuple[tuple[str, ...], list[str]]:
+    """Zenoh endpoints and Rerun viewer URLs (``rerun+http://...``) given to ``--connect``."""
+    given = args.connect or []
+    viewers = [c for c in given if c.startswith("rerun")]
+    endpoints = tuple(c for c in given if not c.startswith("rerun")) or (DEFAULT_ENDPOINT,)
+    return endpoints, viewers
+
+
 def _bus_config(args) -> BusConfig:
-    return BusConfig(connect=tuple(args.connect or (DEFAULT_ENDPOINT,)), lease_ms=args.lease_ms)
+    return BusConfig(connect=_split_connect(args)[0], lease_ms=args.lease_ms)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -70,11 +78,11 @@ def build_parser() -> argparse.ArgumentParser:
     _bus_args(p)
     p.add_argument("--id", required=True, help="the robot's id in the scenario")
 
-    p = sub.add_parser("recorder", help="record a run to .rrd")
+    p = sub.add_parser("recorder", help="record a run to .rrd (--connect rerun+http://... also streams to a viewer)")
     _bus_args(p)
     p.add_argument("--output", required=True)
     p.add_argument("--dt-s", type=float, required=True, help="tick length, for the sim_time timeline")
-    p.add_argument("--connect-viewer", default=None, metavar="URL")
+    p.add_argument("--connect-viewer", default=None, metavar="URL", help="a Rerun viewer's gRPC URL")
     return parser
 
 
@@ -104,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "recorder":
             from services.recorder import run_recorder
 
-            return run_recorder(args.run, _bus_config(args), args.output, args.dt_s, args.connect_viewer)
+            viewers = _split_connect(args)[1] + ([args.connect_viewer] if args.connect_viewer else [])
+            return run_recorder(args.run, _bus_config(args), args.output, args.dt_s, viewers)
     except ScenarioError as exc:
         print(f"swarm: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
