@@ -19,13 +19,24 @@ from .protocol import make_program
 EXIT_OK, EXIT_NO_SPEC, EXIT_MEDIUM_LOST, EXIT_BUS = 0, 4, 5, 6
 
 
-def fetch_spec(bus: Bus, keys: Keys, robot_id: str, timeout_s: float):
-    """Ask the medium for this robot's spec until it answers or ``timeout_s`` passes."""
+def wait_for_medium(mailbox: Mailbox, timeout_s: float) -> str | None:
+    """Wait for the medium's liveliness token; returns None when it is up, else why not."""
     deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        for _key, payload in bus.query(keys.spec(robot_id), timeout_s=1.0):
-            return codec.decode_spec(payload)
-        time.sleep(0.05)  # retry pacing while the medium starts; not a readiness wait
+    while (left := deadline - time.monotonic()) > 0:
+        item = mailbox.take(left)
+        if item is None:
+            break
+        if item[0] == "signal":
+            return "stopped before the medium came up"
+        if item[0] == "medium" and item[1]:
+            return None
+    return f"no medium within {timeout_s:.0f} s"
+
+
+def fetch_spec(bus: Bus, keys: Keys, robot_id: str, timeout_s: float = 5.0):
+    """Ask the medium (which serves specs before it declares its token) for this robot's spec."""
+    for _key, payload in bus.query(keys.spec(robot_id), timeout_s=timeout_s):
+        return codec.decode_spec(payload)
     return None
 
 
@@ -42,18 +53,22 @@ def run_robot(run: str, robot_id: str, bus_config: BusConfig, spec_timeout_s: fl
         log.error("%s", exc)
         return EXIT_BUS
     with bus:
+        bus.watch_liveliness(keys.alive("service", "medium"), lambda _k, alive: mailbox.post("medium", alive))
+        problem = wait_for_medium(mailbox, spec_timeout_s)
+        if problem:
+            log.error("%s", problem)
+            return EXIT_NO_SPEC
         try:
-            spec = fetch_spec(bus, keys, robot_id, spec_timeout_s)
+            spec = fetch_spec(bus, keys, robot_id)
         except codec.CodecError as exc:
             log.error("the medium's spec is unreadable: %s", exc)
             return EXIT_NO_SPEC
         if spec is None:
-            log.error("no spec from the medium within %.0f s", spec_timeout_s)
+            log.error("the medium has no spec for %r", robot_id)
             return EXIT_NO_SPEC
         program = make_program(spec)
         bus.subscribe(keys.rx(robot_id), lambda _k, p: mailbox.post("rx", p))
         bus.subscribe(keys.control, lambda _k, p: mailbox.post("control", p))
-        bus.watch_liveliness(keys.alive("service", "medium"), lambda _k, alive: mailbox.post("medium", alive))
         bus.serve(keys.introspect(robot_id), lambda _k: codec.encode_names("introspect", bus.subscriptions))
         bus.declare_token(keys.alive("robot", robot_id))
         log.info("ready as %s", spec.role)

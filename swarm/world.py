@@ -45,6 +45,11 @@ class World:
         #: The global frame of the beacons' true positions, to express truth as robots see it.
         self.frame: Frame = beacon_frame(a, b, c)
         self.tick = 0
+        # Receiver rows are fixed; their positions change only when a robot moves.
+        self._rx_owner = np.concatenate([np.full(l.size, i) for i, l in enumerate(self.layouts)])
+        self._rx_index = np.concatenate([np.arange(l.size) for l in self.layouts])
+        self._rx_start = np.concatenate([[0], np.cumsum([l.size for l in self.layouts])])
+        self._rx_position = np.concatenate([receiver_positions(self.poses[i], l)[0] for i, l in enumerate(self.layouts)])
 
     def remove(self, robot_id: str) -> None:
         """Drop a robot that died: it no longer transmits, receives or moves."""
@@ -123,15 +128,10 @@ class World:
         return tx, owner_burst
 
     def _receivers(self, channel: np.ndarray) -> Receivers:
-        positions, owner, index = [], [], []
-        for i, layout in enumerate(self.layouts):
-            positions.append(receiver_positions(self.poses[i], layout)[0])
-            owner.append(np.full(layout.size, i))
-            index.append(np.arange(layout.size))
         return Receivers(
-            position=np.concatenate(positions),
-            owner=np.concatenate(owner),
-            index=np.concatenate(index),
+            position=self._rx_position,
+            owner=self._rx_owner,
+            index=self._rx_index,
             centre=self.poses[:, :3],
             channel=channel,
             robot_key=self.keys,
@@ -145,13 +145,15 @@ class World:
             v, omega = reports[self.ids[i]].command
             if not (np.isfinite(v) and np.isfinite(omega)):
                 v, omega = 0.0, 0.0
-            h = self.poses[i, 3]
-            self.poses[i, 0] += v * dt * np.cos(h)
-            self.poses[i, 1] += v * dt * np.sin(h)
-            self.poses[i, 3] = h + omega * dt
             if v == 0.0 and omega == 0.0:
                 odometry[i] = (0.0, 0.0)
             else:
+                h = self.poses[i, 3]
+                self.poses[i, 0] += v * dt * np.cos(h)
+                self.poses[i, 1] += v * dt * np.sin(h)
+                self.poses[i, 3] = h + omega * dt
+                rows = slice(self._rx_start[i], self._rx_start[i + 1])
+                self._rx_position[rows] = receiver_positions(self.poses[i], self.layouts[i])[0]
                 n = self._odometry.normal(self.keys[i], self.tick, np.arange(2))
                 odometry[i] = (float(v * dt * (1 + sigma * n[0])), float(omega * dt * (1 + sigma * n[1])))
         return odometry
