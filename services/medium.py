@@ -13,6 +13,8 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from swarm import codec
 from swarm.bus import Bus, BusConfig, BusError
 from swarm.config import Scenario
@@ -70,6 +72,9 @@ class Medium:
         self.lost: set[str] = set()
         self.answers: dict[int, _TickAnswers] = {}
         self.stopping = False
+        self.signalled = False
+        #: Hosting the router, the medium outlives the others' shutdown: they need it to leave.
+        self.hosts_router = bus.hosts_router
 
     # -- wiring -----------------------------------------------------------------------------
 
@@ -102,7 +107,7 @@ class Medium:
     def handle(self, item: tuple) -> None:
         kind = item[0]
         if kind == "signal":
-            self.stopping = True
+            self.stopping = self.signalled = True
         elif kind == "control":
             try:
                 if codec.decode_control(item[2]) == "shutdown":
@@ -224,16 +229,19 @@ class Medium:
         inboxes = self.world.initial_inboxes()
         last_status = time.monotonic()
         wall_start = time.monotonic()
+        latencies: list[float] = []  # per tick: first inbox sent -> last report in, seconds
         state, detail = "finished", ""
         while not self.stopping:
             tick = self.world.tick
             live = [rid for rid in self.world.ids if rid in self.alive_robots]
             self.bus.put(self.keys.truth, codec.encode_truth(tick, self.world.ids, self.roles, self.world.truth()))
+            sent = time.perf_counter()
             for rid in live:
                 self.bus.put(self.keys.rx(rid), codec.encode_inbox(inboxes[rid]))
             reports = self._collect(tick)
             if reports is None:
                 break
+            latencies.append(time.perf_counter() - sent)
             for rid, report in reports.items():
                 if rid in self.agents:
                     self.fixes[rid] = report.fixes
@@ -257,14 +265,24 @@ class Medium:
                 self.status("running")
         if self.stopping:
             state, detail = "aborted", "stopped before the run finished"
-        self.event(state, "medium", detail, rejections=dict(self.rejections.counts))
+        wall = time.monotonic() - wall_start
+        timing = {"ticks": len(latencies), "wall_s": wall, "ticks_per_s": len(latencies) / wall if wall > 0 else 0.0}
+        if latencies:
+            p50, p99 = np.percentile(latencies, [50, 99])
+            timing.update(p50_ms=1e3 * float(p50), p99_ms=1e3 * float(p99))
+        self.event(state, "medium", detail, rejections=dict(self.rejections.counts), timing=timing)
         self.status(state, detail)
         self.log.info("%s at tick %d: %s", state, self.world.tick, detail)
-        while not self.stopping:  # serve (liveliness, specs) until the launcher's shutdown
+        while not self._may_exit():  # serve (liveliness, specs) until the launcher's shutdown
             item = self.mailbox.take(0.5)
             if item is not None:
                 self.handle(item)
         return EXIT_OK
+
+    def _may_exit(self) -> bool:
+        if self.signalled or not self.stopping:
+            return self.signalled
+        return not self.hosts_router or not (self.alive_robots or self.alive_services - {"medium", "launcher"})
 
     def _collect(self, tick: int) -> dict[str, Report] | None:
         """Block until every live robot answered ``tick``; None when stopping."""

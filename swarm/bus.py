@@ -80,6 +80,8 @@ class Bus:
         self._entities: list = []
         self._publishers: dict[str, zenoh.Publisher] = {}
         self.subscriptions: list[str] = []
+        #: Whether this session is a router others connect to.
+        self.hosts_router = config.mode == "router"
 
     def __enter__(self) -> "Bus":
         return self

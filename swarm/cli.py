@@ -6,6 +6,7 @@
     swarm medium --run RUN --connect ENDPOINT [--scenario PATH] [--set ...] [--realtime F]
     swarm robot --run RUN --connect ENDPOINT --id ID
     swarm recorder --run RUN --connect ENDPOINT --output PATH --dt-s DT
+    swarm report SESSION.rrd [--json PATH] [--png PATH]
 """
 
 from __future__ import annotations
@@ -58,6 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summary", default=None, help="write the run's summary JSON here")
     p.add_argument("--realtime", type=float, default=None, metavar="FACTOR", help="pace sim time to FACTOR x wall time")
     p.add_argument("--connect-viewer", default=None, metavar="URL", help="also stream to a Rerun viewer at URL")
+    p.add_argument("--transport", choices=("router", "embedded"), default="router",
+                   help="a separate router process (default), or the medium hosting the router")
 
     p = sub.add_parser("batch", help="run a scenario in the in-process batch simulator")
     _scenario_args(p, positional=True)
@@ -71,6 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
     _bus_args(p)
     _scenario_args(p, positional=False)
     p.add_argument("--wait-for", default="", help="comma-separated services to wait for before tick 0")
+    p.add_argument("--listen", default=None, metavar="ENDPOINT",
+                   help="host the router in the medium's own session, listening here (instead of --connect)")
     p.add_argument("--realtime", type=float, default=None, metavar="FACTOR")
     p.add_argument("--start-timeout", type=float, default=60.0, help="seconds to wait for every member")
 
@@ -83,6 +88,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--output", required=True)
     p.add_argument("--dt-s", type=float, required=True, help="tick length, for the sim_time timeline")
     p.add_argument("--connect-viewer", default=None, metavar="URL", help="a Rerun viewer's gRPC URL")
+
+    p = sub.add_parser("report", help="summarize a recorded session (.rrd) without re-running it")
+    p.add_argument("session", help="the .rrd file a run recorded")
+    p.add_argument("--json", default=None, metavar="PATH", help="write the fixes (summary format) as JSON here")
+    p.add_argument("--png", default=None, metavar="PATH", help="write a figure here (needs the report extra)")
     return parser
 
 
@@ -92,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "launch":
             from .launcher import launch
 
-            return launch(args.scenario, tuple(args.overrides), args.record, args.summary, args.realtime, args.connect_viewer)
+            return launch(args.scenario, tuple(args.overrides), args.record, args.summary, args.realtime,
+                          args.connect_viewer, args.transport)
         if args.command == "batch":
             return _batch(args)
         if args.command == "router":
@@ -104,7 +115,11 @@ def main(argv: list[str] | None = None) -> int:
 
             scenario = load_scenario(args.scenario, args.overrides)
             wait_for = tuple(s for s in args.wait_for.split(",") if s)
-            return run_medium(scenario, args.run, _bus_config(args), wait_for, args.realtime, args.start_timeout)
+            if args.listen:
+                bus_config = BusConfig(connect=(), listen=(args.listen,), mode="router", lease_ms=args.lease_ms)
+            else:
+                bus_config = _bus_config(args)
+            return run_medium(scenario, args.run, bus_config, wait_for, args.realtime, args.start_timeout)
         if args.command == "robot":
             from .node import run_robot
 
@@ -114,6 +129,14 @@ def main(argv: list[str] | None = None) -> int:
 
             viewers = _split_connect(args)[1] + ([args.connect_viewer] if args.connect_viewer else [])
             return run_recorder(args.run, _bus_config(args), args.output, args.dt_s, viewers)
+        if args.command == "report":
+            from services.report import ReportError, report
+
+            try:
+                return report(args.session, args.json, args.png)
+            except ReportError as exc:
+                print(f"swarm: error: {exc}", file=sys.stderr)
+                return 1
     except ScenarioError as exc:
         print(f"swarm: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -41,6 +41,9 @@ TERM_GRACE_S = 1.0
 DRAIN_TIMEOUT_S = 3.0
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+#: ``router``: a separate router process every process connects to. ``embedded``: the medium's
+#: own session is the router, which saves a hop and a process on every message of a tick.
+TRANSPORTS = ("router", "embedded")
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
@@ -93,6 +96,7 @@ class Progress:
     detail: str = ""
     events: list[dict] = field(default_factory=list)
     rejections: dict[str, int] = field(default_factory=dict)
+    timing: dict[str, float] = field(default_factory=dict)
 
 
 class Launcher:
@@ -109,7 +113,11 @@ class Launcher:
         realtime: float | None = None,
         log_dir: str | Path | None = None,
         viewer_url: str | None = None,
+        transport: str = "router",
     ) -> None:
+        if transport not in TRANSPORTS:
+            raise ValueError(f"transport must be one of {TRANSPORTS}, not {transport!r}")
+        self.transport = transport
         self.scenario_arg = None if scenario is None else str(scenario)
         self.overrides = tuple(overrides)
         self.scenario: Scenario = load_scenario(self.scenario_arg, self.overrides)  # raises ScenarioError
@@ -159,7 +167,15 @@ class Launcher:
         ``announce()`` is called once the router's endpoint is known."""
         port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{port}"
-        self._spawn("router", "router", ["router", "--listen", self.endpoint])
+        common = ["--run", self.run_id, "--connect", self.endpoint]
+        medium = ["medium", "--run", self.run_id, *self._scenario_args(), "--wait-for", "recorder,launcher"]
+        medium += ["--listen", self.endpoint] if self.transport == "embedded" else ["--connect", self.endpoint]
+        if self.realtime:
+            medium += ["--realtime", repr(self.realtime)]
+        if self.transport == "router":
+            self._spawn("router", "router", ["router", "--listen", self.endpoint])
+        else:
+            self._spawn("medium", "medium", medium)
         if announce:
             announce()
         self.bus = Bus(BusConfig(connect=(self.endpoint,), connect_timeout_ms=int(timeout_s * 1000)))
@@ -170,15 +186,12 @@ class Launcher:
         self.bus.subscribe(self.keys.event("*"), lambda _k, p: post("event", p))
         self.bus.watch_liveliness(self.keys.alive("*", "*"), lambda k, alive: post("alive", k, alive))
         self.bus.declare_token(self.keys.alive("service", "launcher"))
-        common = ["--run", self.run_id, "--connect", self.endpoint]
         recorder = ["recorder", *common, "--output", str(self.record), "--dt-s", repr(self.scenario.dt_s)]
         if self.viewer_url:
             recorder += ["--connect-viewer", self.viewer_url]
         self._spawn("recorder", "recorder", recorder)
-        medium = ["medium", *common, *self._scenario_args(), "--wait-for", "recorder,launcher"]
-        if self.realtime:
-            medium += ["--realtime", repr(self.realtime)]
-        self._spawn("medium", "medium", medium)
+        if self.transport == "router":
+            self._spawn("medium", "medium", medium)
         for robot in self.scenario.robots:
             self._spawn(robot.id, "robot", ["robot", *common, "--id", robot.id])
         wanted = {"service/medium", "service/recorder"} | {f"robot/{r.id}" for r in self.scenario.robots}
@@ -221,6 +234,8 @@ class Launcher:
                 self.progress.events.append(event)
                 if event.get("rejections"):
                     self.progress.rejections = dict(event["rejections"])
+                if event.get("timing"):
+                    self.progress.timing = dict(event["timing"])
             elif kind == "alive":
                 _, who, name = self.keys.parse(item[1])
                 (self.alive.add if item[2] else self.alive.discard)(f"{who}/{name}")
@@ -275,30 +290,37 @@ class Launcher:
         """Stop every process in order; returns the launcher's exit code (idempotent)."""
         if self.wall_end is None:
             self.wall_end = time.monotonic()
+        self.poll(0.0)  # record any crash that happened before the stop
+        for child in self.children.values():
+            child.stopping = True
         if self.bus is not None and not self.bus.closed:
             try:
                 self.bus.put(self.keys.control, codec.encode_control("shutdown"))
             except Exception:  # the router may be the thing that died
                 pass
+        # Whoever hosts the router goes last: the others need it to undeclare and finish.
+        host = "router" if self.transport == "router" else "medium"
         order = [
-            [c for c in self.children.values() if c.kind in ("robot", "medium")],
+            [c for c in self.children.values() if c.kind in ("robot", "medium") and c.kind != host],
             [c for c in self.children.values() if c.kind == "recorder"],
-            [c for c in self.children.values() if c.kind == "router"],
         ]
         for group in order:
             self._stop_group(group)
         if self.bus is not None:
             self.poll(0.0)
             self.bus.close()
+        self._stop_group([c for c in self.children.values() if c.kind == host], terminate=True)
         self.poll(0.0)
         return EXIT_FAILED if (self.crashed or self.progress.state != "finished") else EXIT_OK
 
-    def _stop_group(self, group: list[Child]) -> None:
+    def _stop_group(self, group: list[Child], terminate: bool = False) -> None:
+        """Let ``group`` exit on the shutdown message (or SIGTERM it at once with ``terminate``),
+        then escalate to SIGTERM and SIGKILL after grace periods."""
         for child in group:
             child.stopping = True
             if child.paused:
                 os.kill(child.popen.pid, signal.SIGCONT)
-            if child.kind == "router" and child.exit_code is None:
+            if terminate and child.exit_code is None:
                 child.popen.send_signal(signal.SIGTERM)
         deadline = time.monotonic() + EXIT_GRACE_S
         for sig, grace in ((None, EXIT_GRACE_S), (signal.SIGTERM, TERM_GRACE_S), (signal.SIGKILL, TERM_GRACE_S)):
@@ -353,6 +375,7 @@ class Launcher:
             "crashed": self.crashed,
             "events": self.progress.events,
             "rejections": self.progress.rejections,
+            "timing": self.progress.timing,
             "logs": str(self.log_dir),
         }
 
@@ -383,10 +406,11 @@ def launch(
     summary: str | None,
     realtime: float | None = None,
     viewer_url: str | None = None,
+    transport: str = "router",
     out=sys.stdout,
 ) -> int:
     """The ``swarm launch`` command; returns its exit code."""
-    launcher = Launcher(scenario, overrides, record, summary, realtime=realtime, viewer_url=viewer_url)
+    launcher = Launcher(scenario, overrides, record, summary, realtime=realtime, viewer_url=viewer_url, transport=transport)
     interrupted: list[int] = []
 
     def on_signal(signum, _frame):

@@ -1,0 +1,252 @@
+"""Runtime benchmark: how many lockstep ticks per second a swarm of N processes sustains.
+
+For each N it measures, side by side in one run on this machine:
+
+- ``runtime``: the real swarm (3 beacons + N - 3 agents running the paper protocol, dt = 10 ms,
+  recorder on) over the launcher's default transport;
+- ``null``: N processes that only answer the tick (decode the Inbox, encode a Report) over the
+  same transport, driven by this process;
+- ``naive``: the same null swarm through a separate router process (one put per robot per tick),
+  the baseline of notes/library-facts.md.
+
+Figures: ticks per second, real-time factor (sim seconds per wall second), tick latency p50/p99
+(inboxes sent -> every report in), CPU seconds per robot-tick, RSS per robot process, and for the
+runtime the medium's and the recorder's RSS; plus the ratios runtime/null and null/naive.
+Timing figures belong here, never in tests (the machine is shared and noisy).
+
+    python tools/bench_runtime.py [--quick | --max] [--json PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from swarm import codec  # noqa: E402
+from swarm.bus import Bus, BusConfig  # noqa: E402
+from swarm.keys import Keys  # noqa: E402
+from swarm.launcher import Launcher, free_port  # noqa: E402
+from swarm.messages import Inbox, Report  # noqa: E402
+from swarm.process import Mailbox  # noqa: E402
+
+DEFAULT_NS = (8, 16, 32, 64, 128)
+QUICK_NS = (8, 16)
+MAX_NS = DEFAULT_NS + (256,)
+DT_S = 0.01
+CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
+
+
+def ticks_for(n: int) -> int:
+    """Ticks per measurement: a few wall seconds at any N."""
+    return max(150, 6000 // n)
+
+
+def scenario_toml(n: int, ticks: int, seed: int = 1) -> str:
+    """3 beacons on the 4 m triangle + n - 3 static agents spread over the arena."""
+    rng = np.random.default_rng(seed)
+    lines = [
+        f'name = "bench-{n}"', f"seed = {seed}", f"dt_s = {DT_S}", f"max_ticks = {ticks}", "channels = [1, 2, 3]",
+        "[agent]", "fixes = 1000000", "[agent.motion]", 'mode = "static"',
+    ]
+    for role, (x, y), ch in (("A", (0.0, 0.0), 1), ("B", (4.0, 0.0), 2), ("C", (2.0, 3.4641016151377544), 3)):
+        lines += ["[[robots]]", f'id = "{role}"', f'role = "beacon-{role}"', f"position = [{x}, {y}, 0.0]", f"channel = {ch}"]
+    for k in range(n - 3):
+        x, y = rng.uniform([-1.0, -1.5], [5.0, 4.5])
+        lines += ["[[robots]]", f'id = "r{k}"', 'role = "agent"', f"position = [{x:.3f}, {y:.3f}, 0.0]",
+                  f"heading_deg = {rng.uniform(-180, 180):.1f}"]
+    return "\n".join(lines) + "\n"
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of a live process."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
+
+
+def rss_mib(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def measure_runtime(n: int, ticks: int, transport: str, workdir: Path) -> dict:
+    """Run the real swarm; figures from the medium's timing and /proc of every process."""
+    path = workdir / f"bench-{n}.toml"
+    path.write_text(scenario_toml(n, ticks))
+    launcher = Launcher(path, record=workdir / f"bench-{n}-{transport}.rrd", transport=transport, log_dir=workdir / f"logs-{n}")
+    try:
+        launcher.start(timeout_s=120)
+        robots = [c.popen.pid for c in launcher.children.values() if c.kind == "robot"]
+        cpu_start = sum(cpu_seconds(p) for p in robots)
+        ok = launcher.wait_finished(timeout_s=600)
+        cpu = sum(cpu_seconds(p) for p in robots) - cpu_start
+        rss = [rss_mib(p) for p in robots]
+        medium_rss = rss_mib(launcher.children["medium"].popen.pid)
+        recorder_rss = rss_mib(launcher.children["recorder"].popen.pid)
+    finally:
+        launcher.stop()
+    timing = launcher.progress.timing
+    if not ok or not timing:
+        raise RuntimeError(f"runtime N={n} did not finish: {launcher.progress.detail}; logs in {launcher.log_dir}")
+    return {
+        "n": n, "pattern": "runtime", "transport": transport, "ticks": timing["ticks"],
+        "ticks_per_s": timing["ticks_per_s"], "rtf": timing["ticks_per_s"] * DT_S,
+        "p50_ms": timing["p50_ms"], "p99_ms": timing["p99_ms"],
+        "cpu_s_per_robot_tick": cpu / (n * timing["ticks"]),
+        "rss_mib_robot": float(np.mean(rss)), "rss_mib_medium": medium_rss, "rss_mib_recorder": recorder_rss,
+    }
+
+
+def null_robot(run: str, robot: str, endpoint: str) -> int:
+    """A process that only answers the tick: decode the Inbox, send back a Report."""
+    keys, mailbox = Keys(run), Mailbox()
+    with Bus(BusConfig(connect=(endpoint,))) as bus:
+
+        def answer(_key: str, payload: bytes) -> None:  # on Zenoh's thread, as the robot process does
+            inbox = codec.decode_inbox(payload)
+            bus.put(keys.report(robot), codec.encode_report(Report(robot, inbox.tick)))
+
+        bus.subscribe(keys.rx(robot), answer)
+        bus.subscribe(keys.control, lambda _k, _p: mailbox.post("stop"))
+        bus.declare_token(keys.alive("robot", robot))
+        mailbox.take(600.0)
+    return 0
+
+
+def measure_null(n: int, ticks: int, pattern: str, workdir: Path) -> dict:
+    """Drive N null robots from this process; ``naive`` goes through a separate router process."""
+    run = f"null{n}{pattern}"
+    keys, mailbox = Keys(run), Mailbox()
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    here = str(Path(__file__).resolve())
+    children = []
+    try:
+        if pattern == "naive":
+            children.append(subprocess.Popen([sys.executable, "-m", "swarm.cli", "router", "--listen", endpoint],
+                                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+            config = BusConfig(connect=(endpoint,))
+        else:  # the launcher's default transport: the driver's session is the router
+            config = BusConfig(connect=(), listen=(endpoint,), mode="router")
+        with Bus(config) as bus:
+            alive = set()
+            bus.subscribe(keys.report("*"), lambda _k, p: mailbox.post("report", p))
+            bus.watch_liveliness(keys.alive("robot", "*"), lambda k, up: mailbox.post("alive", k, up))
+            ids = [f"n{k}" for k in range(n)]
+            for rid in ids:
+                children.append(subprocess.Popen([sys.executable, here, "--null-robot", run, rid, endpoint],
+                                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+            deadline = time.monotonic() + 120
+            while len(alive) < n:
+                item = mailbox.take(1.0)
+                if item and item[0] == "alive" and item[2]:
+                    alive.add(item[1])
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"null swarm N={n}: only {len(alive)} robots up")
+            pids = [c.pid for c in children[-n:]]
+            cpu_start = sum(cpu_seconds(p) for p in pids)
+            latencies = []
+            start = time.monotonic()
+            for tick in range(ticks):
+                sent = time.perf_counter()
+                for rid in ids:
+                    bus.put(keys.rx(rid), codec.encode_inbox(Inbox(tick)))
+                answered = 0
+                while answered < n:
+                    item = mailbox.take(10.0)
+                    if item is None:
+                        raise RuntimeError(f"null swarm N={n}: tick {tick} not answered")
+                    if item[0] == "report":
+                        answered += 1
+                latencies.append(time.perf_counter() - sent)
+            wall = time.monotonic() - start
+            cpu = sum(cpu_seconds(p) for p in pids) - cpu_start
+            rss = [rss_mib(p) for p in pids]
+            bus.put(keys.control, codec.encode_control("shutdown"))
+    finally:
+        for child in children:
+            if child.poll() is None:
+                child.terminate()
+        for child in children:
+            try:
+                child.wait(5)
+            except subprocess.TimeoutExpired:
+                child.kill()
+                child.wait()
+    p50, p99 = np.percentile(latencies, [50, 99])
+    return {
+        "n": n, "pattern": pattern, "ticks": ticks, "ticks_per_s": ticks / wall, "rtf": ticks / wall * DT_S,
+        "p50_ms": 1e3 * float(p50), "p99_ms": 1e3 * float(p99), "cpu_s_per_robot_tick": cpu / (n * ticks),
+        "rss_mib_robot": float(np.mean(rss)),
+    }
+
+
+def bench(ns, transport: str = "embedded", workdir: Path | None = None, out=sys.stdout) -> list[dict]:
+    """Measure every pattern at every N; returns the rows (and prints them as they come)."""
+    workdir = workdir or Path(tempfile.mkdtemp(prefix="bench-runtime-"))
+    rows = []
+    for n in ns:
+        ticks = ticks_for(n)
+        group = [measure_runtime(n, ticks, transport, workdir), measure_null(n, ticks, "null", workdir),
+                 measure_null(n, ticks, "naive", workdir)]
+        runtime, null, naive = group
+        runtime["ratio_to_null"] = runtime["ticks_per_s"] / null["ticks_per_s"]
+        null["ratio_to_naive"] = null["ticks_per_s"] / naive["ticks_per_s"]
+        rows += group
+        for row in group:
+            print(format_row(row), file=out, flush=True)
+    return rows
+
+
+HEADER = (f"{'N':>4} {'pattern':<8} {'ticks/s':>8} {'RTF':>5} {'p50 ms':>7} {'p99 ms':>7} {'CPU us/rt':>9} "
+          f"{'RSS MiB':>7} {'ratio':>14}")
+
+
+def format_row(row: dict) -> str:
+    ratio = ""
+    if "ratio_to_null" in row:
+        ratio = f"{row['ratio_to_null']:.2f} x null"
+    elif "ratio_to_naive" in row:
+        ratio = f"{row['ratio_to_naive']:.2f} x naive"
+    extra = ""
+    if row["pattern"] == "runtime":
+        extra = f"  (medium {row['rss_mib_medium']:.0f} MiB, recorder {row['rss_mib_recorder']:.0f} MiB)"
+    return (f"{row['n']:>4} {row['pattern']:<8} {row['ticks_per_s']:>8.0f} {row['rtf']:>5.2f} {row['p50_ms']:>7.2f} "
+            f"{row['p99_ms']:>7.2f} {1e6 * row['cpu_s_per_robot_tick']:>9.0f} {row['rss_mib_robot']:>7.1f} {ratio:>14}{extra}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["--null-robot"]:
+        return null_robot(*argv[1:4])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--quick", action="store_true", help=f"N = {QUICK_NS} only")
+    group.add_argument("--max", action="store_true", help=f"N = {MAX_NS}")
+    parser.add_argument("--n", type=int, action="append", help="measure these N instead")
+    parser.add_argument("--transport", choices=("router", "embedded"), default="embedded")
+    parser.add_argument("--json", default=None, help="write the rows as JSON here")
+    args = parser.parse_args(argv)
+    ns = args.n or (QUICK_NS if args.quick else MAX_NS if args.max else DEFAULT_NS)
+    started = time.monotonic()
+    print(f"bench_runtime: N = {list(ns)}, dt = {DT_S * 1e3:.0f} ms, {os.cpu_count()} cores; runtime transport {args.transport}")
+    print(HEADER)
+    rows = bench(ns, args.transport)
+    print(f"bench_runtime: {time.monotonic() - started:.0f} s")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"dt_s": DT_S, "transport": args.transport, "rows": rows}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
