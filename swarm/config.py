@@ -30,7 +30,7 @@ from typing import Any, Literal
 from .geometry import Layout, basic_layout, enhanced_layout
 
 BEACON_ROLE_NAMES = ("beacon-A", "beacon-B", "beacon-C")
-ROBOT_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+ROBOT_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")  # use fullmatch: "$" would accept a trailing newline
 BUILTIN_LAYOUTS = {"enhanced": enhanced_layout, "basic": basic_layout}
 DEFAULT_SCENARIO = "demo"
 
@@ -111,7 +111,7 @@ class AgentConfig:
 
     packets_per_source: int = 100
     fixes: int = 10
-    localizer: Literal["paper", "surveyed"] = "paper"
+    localizer: Literal["paper", "surveyed", "ml"] = "paper"
     planar: bool = True
     motion: MotionConfig = field(default_factory=MotionConfig)
 
@@ -151,6 +151,22 @@ class RobotConfig:
 
 
 @dataclass(frozen=True)
+class FaultConfig:
+    """A scheduled fault: at sim tick ``tick``, ``action`` (``kill``: SIGKILL, ``pause``:
+    SIGSTOP, ``resume``: SIGCONT) hits ``target``, a robot id or ``medium``, ``recorder``,
+    ``router``. The batch simulator plays robot faults only: a killed or paused robot leaves the
+    world at that tick (a paused one is only noticed after its lease in a real run, and one that
+    resumes is not let back in)."""
+
+    tick: int
+    action: Literal["kill", "pause", "resume"]
+    target: str
+
+
+SERVICE_NAMES = ("medium", "recorder", "router")
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A whole scenario; build it with :func:`load_scenario` or :func:`parse_scenario`."""
 
@@ -166,6 +182,8 @@ class Scenario:
     agent: AgentConfig = field(default_factory=AgentConfig)
     chatter: ChatterConfig = field(default_factory=ChatterConfig)
     layouts: dict[str, LayoutConfig] = field(default_factory=dict)
+    faults: tuple[FaultConfig, ...] = ()
+    lease_ms: int = 3000
     source: str = field(default="<memory>", compare=False)
 
     def robot(self, robot_id: str) -> RobotConfig:
@@ -218,7 +236,7 @@ def convert(tp: Any, value: Any, path: str, source: str) -> Any:
             fail(f"expected a table, got {type(value).__name__}")
         hints = typing.get_type_hints(tp)
         known = {f.name for f in fields(tp) if f.init and f.name != "source"}
-        unknown = sorted(set(value) - known)
+        unknown = sorted(set(value) - known, key=str)  # keys need not be strings (msgpack)
         if unknown:
             fail(f"unknown key {unknown[0]!r} (known: {', '.join(sorted(known))})")
         kwargs = {}
@@ -266,9 +284,13 @@ def convert(tp: Any, value: Any, path: str, source: str) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             fail(f"expected a number, got {value!r}")
-        if math.isnan(value):
+        try:
+            number = float(value)
+        except OverflowError:
+            fail(f"number out of range: {value!r}")
+        if math.isnan(number):
             fail("expected a number, got nan")
-        return float(value)
+        return number
     if tp is str:
         if not isinstance(value, str):
             fail(f"expected a string, got {value!r}")
@@ -286,9 +308,14 @@ def _check(scenario: Scenario) -> None:
         if not ok:
             raise ScenarioError(src, path, problem)
 
-    def at_least(path: str, value: float, low: float, strict: bool = False) -> None:
+    def at_least(path: str, value: float, low: float, strict: bool = False, finite: bool = True) -> None:
         ok = value > low if strict else value >= low
         require(ok, path, f"must be {'>' if strict else '>='} {low:g}, got {value!r}")
+        if finite and isinstance(value, float):
+            require(math.isfinite(value), path, f"must be finite, got {value!r}")
+
+    def below(path: str, value: int, high: int) -> None:
+        require(value < high, path, f"must be < {high}, got {value!r}")
 
     def fraction(path: str, value: float, upper_open: bool = False) -> None:
         ok = 0.0 <= value < 1.0 if upper_open else 0.0 <= value <= 1.0
@@ -299,14 +326,16 @@ def _check(scenario: Scenario) -> None:
     at_least("dt_s", scenario.dt_s, 0.0, strict=True)
     at_least("max_ticks", scenario.max_ticks, 1)
     at_least("slots_per_tick", scenario.slots_per_tick, 1)
+    below("slots_per_tick", scenario.slots_per_tick, 2**31)
     require(len(scenario.channels) > 0, "channels", "must name at least one channel")
     require(len(set(scenario.channels)) == len(scenario.channels), "channels", "channels repeat")
     for i, ch in enumerate(scenario.channels):
         at_least(f"channels[{i}]", ch, 0)
+        below(f"channels[{i}]", ch, 2**31)
 
     radio = scenario.radio
     for name in ("power", "d0_m", "exponent", "max_range_m"):
-        at_least(f"radio.{name}", getattr(radio, name), 0.0, strict=True)
+        at_least(f"radio.{name}", getattr(radio, name), 0.0, strict=True, finite=name != "max_range_m")
     at_least("radio.sigma", radio.sigma, 0.0)
     at_least("radio.sigma_db", radio.sigma_db, 0.0)
     require(math.isfinite(radio.p0_dbm), "radio.p0_dbm", "must be finite")
@@ -338,6 +367,7 @@ def _check(scenario: Scenario) -> None:
         "'surveyed' needs the beacons' coordinates: set beacons.survey = true",
     )
     xmin, ymin, xmax, ymax = motion.arena
+    require(all(math.isfinite(v) for v in motion.arena), "agent.motion.arena", "must be finite")
     require(xmin < xmax and ymin < ymax, "agent.motion.arena", "must be [xmin, ymin, xmax, ymax] with min < max")
 
     at_least("chatter.rate_hz", scenario.chatter.rate_hz, 0.0)
@@ -364,7 +394,7 @@ def _check(scenario: Scenario) -> None:
     channel_owner: dict[int, str] = {}
     for i, robot in enumerate(scenario.robots):
         path = f"robots[{i}]"
-        require(bool(ROBOT_ID.match(robot.id)), f"{path}.id", f"{robot.id!r} is not [A-Za-z0-9_-]{{1,64}}")
+        require(bool(ROBOT_ID.fullmatch(robot.id)), f"{path}.id", f"{robot.id!r} is not [A-Za-z0-9_-]{{1,64}}")
         require(robot.id not in seen_ids, f"{path}.id", f"duplicate robot id {robot.id!r} (also robots[{seen_ids.get(robot.id)}])")
         seen_ids[robot.id] = i
         at_least(f"{path}.radius", robot.radius, 0.0, strict=True)
@@ -391,6 +421,14 @@ def _check(scenario: Scenario) -> None:
             require(robot.channel is None, f"{path}.channel", "only beacons have a channel of their own")
     for role in ("A", "B", "C"):
         require(role in beacon_of_role, "robots", f"no robot has role beacon-{role}")
+    at_least("lease_ms", scenario.lease_ms, 100)
+    for i, fault in enumerate(scenario.faults):
+        at_least(f"faults[{i}].tick", fault.tick, 0)
+        require(
+            fault.target in seen_ids or fault.target in SERVICE_NAMES,
+            f"faults[{i}].target",
+            f"{fault.target!r} is neither a robot of the scenario nor one of {', '.join(SERVICE_NAMES)}",
+        )
     require(any(r.role == "agent" for r in scenario.robots), "robots", "no robot has role agent")
 
     # The beacons must fix a frame: not coincident, not collinear.

@@ -161,18 +161,29 @@ def beacon_frame(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> Frame:
 
         z_hat = unit(u x v),  y_hat = unit(z_hat x u),  x_hat = y_hat x z_hat
 
-    so A is the origin, B lies on +x and C in the xy-plane on the +y side.
+    so A is the origin, B lies on +x and C in the xy-plane on the +y side. ``u`` and ``v`` are
+    scaled by a power of two before the products (which is exact), so beacons at any finite
+    scale give a finite frame instead of overflowing to NaN.
 
     Raises
     ------
     DegenerateFrameError
-        When two beacons coincide or all three are collinear (|u x v| <= tol |u||v|).
+        ``"non-finite beacons"`` when a coordinate is NaN or infinite, ``"coincident beacons"``
+        when two beacons coincide, ``"collinear beacons"`` when all three are collinear
+        (|u x v| <= tol |u||v|).
     """
     a, b, c = (np.asarray(p, dtype=float).reshape(3) for p in (a, b, c))
-    u, v = b - a, c - a
-    nu, nv = np.linalg.norm(u), np.linalg.norm(v)
-    if not (np.isfinite(nu) and np.isfinite(nv)) or nu == 0.0 or nv == 0.0:
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and np.all(np.isfinite(c))):
+        raise DegenerateFrameError("non-finite beacons")
+    u, v, w = b - a, c - a, c - b
+    if not (np.all(np.isfinite(u)) and np.all(np.isfinite(v))):
+        raise DegenerateFrameError("non-finite beacons")  # differences overflowed
+    if not (np.any(u) and np.any(v) and np.any(w)):
         raise DegenerateFrameError("coincident beacons")
+    # Scale by 2**-e (exact) so that norms and cross products cannot overflow or underflow.
+    exponent = np.frexp(max(np.max(np.abs(u)), np.max(np.abs(v))))[1]
+    u, v = np.ldexp(u, -exponent), np.ldexp(v, -exponent)
+    nu, nv = np.linalg.norm(u), np.linalg.norm(v)
     n = np.cross(u, v)
     nn = np.linalg.norm(n)
     if nn <= COLLINEAR_TOLERANCE * nu * nv:

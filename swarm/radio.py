@@ -214,7 +214,8 @@ def receive(
 
     with ``coupling`` 1 on channel, ``adjacent_leak`` one channel away, else 0, and a robot's own
     transmissions excluded. Noise is keyed by the link and the packet, never by array position,
-    so it does not depend on which other robots exist or the order of the rows.
+    and each slot total is summed in a canonical (ascending) order, so readings are bit-identical
+    whatever the order of the rows and whichever unrelated robots exist.
     """
     n_tx = len(tx.channel)
     n_robots = len(rx.channel)
@@ -248,10 +249,15 @@ def receive(
     distance = np.linalg.norm(rx.position[:, None, :] - tx.position[None, :, :], axis=-1)
     power = coupling[rx.owner] * tx.power[None, :] * model.mean_power(np.maximum(distance, MIN_DISTANCE_M))
 
-    # RSSI is the total power in the packet's slot: sum the slot, then read it per entry.
+    # RSSI is the total power in the packet's slot: sum the slot, then read it per entry. The
+    # unbuffered np.add.at accumulates in index order, and each row's contributions are fed in
+    # ascending order, so a slot's float total depends only on the set of its contributions,
+    # never on the order of the rows (float addition is not associative); zeros change nothing.
     slots, slot_of_tx = np.unique(tx.slot, return_inverse=True)
     per_slot = np.zeros((len(rx.owner), len(slots)))
-    np.add.at(per_slot.T, slot_of_tx, power.T)
+    ascending = np.argsort(power, axis=1, kind="stable")
+    rows = np.broadcast_to(np.arange(len(rx.owner))[:, None], power.shape)
+    np.add.at(per_slot, (rows, slot_of_tx[ascending]), np.take_along_axis(power, ascending, axis=1))
     entry_packet = packet_idx[entry_pair]
     total = per_slot[entry_row, slot_of_tx[entry_packet]]
 

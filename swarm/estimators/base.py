@@ -25,9 +25,11 @@ REASONS = {
     "reading-not-positive": "a mean reading is <= 0 and cannot be turned into a range",
     "coincident-beacons": "two beacons coincide, so they fix no frame",
     "collinear-beacons": "the beacons are collinear, so they fix no frame",
+    "range-overflow": "the readings imply ranges too large to compute a frame from in floating point",
     "layout-unsupported": "the receiver layout cannot support this estimator",
     "beacon-coordinates-unknown": "the estimator needs the beacons' global coordinates",
     "not-converged": "the iterative solver did not converge",
+    "frame-lost": "a beacon that fixed the frame is gone and the frame cannot be kept without a survey",
 }
 
 

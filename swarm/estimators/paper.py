@@ -9,7 +9,8 @@ the source ``s``. For the paper's receivers this is exactly DESIGN.md section 2:
     L (0,r,0):  y =  (d_C^2 - d_L^2 + r^2) / (2r)      R (0,-r,0): y = -(d_C^2 - d_R^2 + r^2) / (2r)
 
 and ``z = +sqrt(d_C^2 - x^2 - y^2)`` (radicand clamped at 0, and taken as 0 within rounding
-error of it). The groups are consecutive
+error of it: that error grows like ``eps d_C^3 / r``, since ``x`` carries ``eps d_C^2 / r``).
+The groups are consecutive
 perimeter receivers in azimuth order: (F,L), (L,B), (B,R), (R,F) for the enhanced layout and
 (F,L), (R,F) for the basic one; their estimates of ``(x, y, z)`` are averaged.
 
@@ -32,8 +33,15 @@ from ..geometry import DegenerateFrameError, Layout, beacon_frame
 from .base import BEACON_ROLES, Fix, Measurement, beacon_ranges
 
 METHOD = "paper"
-#: Relative size (to d_C^2) below which the z radicand counts as zero.
+#: The z radicand counts as zero below ``RADICAND_TOLERANCE * d_C^2 * (1 + d_C / r)`` (its
+#: rounding error scales like that; ``r`` the smallest perimeter receiver radius).
 RADICAND_TOLERANCE = 1e-13
+#: DegenerateFrameError messages of :func:`swarm.geometry.beacon_frame` -> Fix reasons.
+FRAME_REASONS = {
+    "coincident beacons": "coincident-beacons",
+    "collinear beacons": "collinear-beacons",
+    "non-finite beacons": "range-overflow",
+}
 
 
 @lru_cache(maxsize=32)
@@ -74,13 +82,15 @@ def robocentric_position(layout: Layout, ranges: np.ndarray) -> np.ndarray:
         idx = list(members)
         solution, *_ = np.linalg.lstsq(layout.positions[idx], rhs_all[idx], rcond=None)
         return solution
+    radius = min(np.linalg.norm(layout.positions[k, :2]) for group in groups for k in group)
+    zero_below = RADICAND_TOLERANCE * d2[centre] * (1.0 + ranges[centre] / radius)
     estimates = []
     for i, j in groups:
         xy = np.linalg.solve(layout.positions[[i, j], :2], rhs_all[[i, j]])
         radicand = d2[centre] - xy @ xy
         # A radicand within rounding error of zero is zero: else an in-plane beacon's z would be
         # sqrt(rounding noise), ~1e-7 d, and tilt the frame by as much.
-        z = np.sqrt(radicand) if radicand > RADICAND_TOLERANCE * d2[centre] else 0.0
+        z = np.sqrt(radicand) if radicand > zero_below else 0.0
         estimates.append((xy[0], xy[1], z))
     return np.mean(estimates, axis=0)
 
@@ -102,7 +112,9 @@ def estimate(measurement: Measurement, planar: bool = False) -> Fix:
     try:
         frame = beacon_frame(a, b, c)
     except DegenerateFrameError as exc:
-        return Fix.failed(METHOD, str(exc).replace(" ", "-"), f"robocentric beacons: {exc}")
+        return Fix.failed(METHOD, FRAME_REASONS[str(exc)], f"robocentric beacons: {exc}")
     position = frame.to_global(np.zeros(3))
     heading = float(frame.heading_to_global(0.0))
+    if not (np.all(np.isfinite(position)) and np.isfinite(heading)):
+        return Fix.failed(METHOD, "range-overflow")
     return Fix(method=METHOD, position=position, heading=heading)

@@ -10,7 +10,9 @@ heading. With ranges ``d_hat`` inverted from the mean readings, the weighted lea
 (``I_d`` the Fisher information of a range, :meth:`range_information`) is the maximum-likelihood
 estimate to first order in the noise. It is solved by Gauss-Newton with Levenberg-Marquardt
 damping from a closed-form start; the covariance is the inverse Fisher information
-``(J^T W J)^-1`` at the solution.
+``(J^T W J)^-1`` at the solution. A noise-free model (``sigma = 0``: infinite information) is
+solved with the relative weights ``K / d^2`` and gives a zero covariance. Singular information
+(a parameter the geometry cannot observe, e.g. all beacons at one point) gives no fix.
 
 The planar option (default) holds z at ``height`` (ground robots in the beacons' plane) and
 estimates ``(x, y, psi)``; without it z is estimated too, which needs beacons or receivers off
@@ -27,6 +29,22 @@ from .base import BEACON_ROLES, Fix, Measurement, beacon_ranges
 METHOD = "surveyed"
 MAX_ITERATIONS = 50
 STEP_TOLERANCE = 1e-12
+#: Information matrices whose smallest eigenvalue is below this fraction of the largest are
+#: singular: the covariance would be meaningless (or negative).
+SINGULAR_TOLERANCE = 1e-12
+
+
+def _weights(model, distance: np.ndarray, counts: np.ndarray, noise_free: bool) -> np.ndarray:
+    """Range weights ``I_d(d, K)``; ``K / d^2`` (proportional to them) for a noise-free model."""
+    if noise_free:
+        return counts / np.square(distance)
+    return model.range_information(distance, counts)
+
+
+def _is_noise_free(model) -> bool:
+    """True when the model's range information is infinite (zero noise)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return not np.all(np.isfinite(model.range_information(np.ones(1), np.ones(1))))
 
 
 def _predict(theta: np.ndarray, planar_z: float | None, layout_xyz: np.ndarray, beacons: np.ndarray):
@@ -49,7 +67,11 @@ def _predict(theta: np.ndarray, planar_z: float | None, layout_xyz: np.ndarray, 
 
 
 def _initial_guess(ranges: dict[str, np.ndarray], centre: int, beacons: np.ndarray, planar_z, layout_xyz, d_hat, w):
-    """Closed-form start: linear trilateration of the centre ranges, then the best of 16 headings."""
+    """Closed-form start: linear trilateration of the centre ranges, then the best of 16 headings.
+
+    Without the planar option z = 0 is a saddle between the two mirror solutions of coplanar
+    beacons, so the heights ``mean(b_z) +- sqrt(mean(dc^2 - |xy - b_xy|^2))`` are tried as well.
+    """
     dc = np.array([ranges[role][centre] for role in BEACON_ROLES])
     # |p - b_j|^2 = dc_j^2; subtracting the equation of A linearizes it in p.
     a_mat = 2.0 * (beacons[1:, :2] - beacons[0, :2])
@@ -60,13 +82,18 @@ def _initial_guess(ranges: dict[str, np.ndarray], centre: int, beacons: np.ndarr
         + (beacons[1:, 2] - z) ** 2 - (beacons[0, 2] - z) ** 2
     )
     xy = np.linalg.lstsq(a_mat, rhs, rcond=None)[0]
+    heights = [z]
+    if planar_z is None:
+        lift = np.sqrt(max(float(np.mean(dc**2 - np.sum((xy - beacons[:, :2]) ** 2, axis=1))), 0.0))
+        heights += [float(np.mean(beacons[:, 2])) + lift, float(np.mean(beacons[:, 2])) - lift]
     best = None
-    for psi in np.linspace(-np.pi, np.pi, 16, endpoint=False):
-        theta = np.array([xy[0], xy[1], psi]) if planar_z is not None else np.array([xy[0], xy[1], z, psi])
-        d, _ = _predict(theta, planar_z, layout_xyz, beacons)
-        cost = float(np.sum(w * (d_hat - d) ** 2))
-        if best is None or cost < best[0]:
-            best = (cost, theta)
+    for height in heights:
+        for psi in np.linspace(-np.pi, np.pi, 16, endpoint=False):
+            theta = np.array([xy[0], xy[1], psi]) if planar_z is not None else np.array([xy[0], xy[1], height, psi])
+            d, _ = _predict(theta, planar_z, layout_xyz, beacons)
+            cost = float(np.sum(w * (d_hat - d) ** 2))
+            if best is None or cost < best[0]:
+                best = (cost, theta)
     return best[1]
 
 
@@ -81,25 +108,35 @@ def estimate(measurement: Measurement, planar: bool = True, height: float = 0.0)
     beacons = np.array(coords, dtype=float)
     if not np.all(np.isfinite(beacons)):
         return Fix.failed(METHOD, "reading-not-finite", "announced beacon coordinates are not finite")
+    if np.all(beacons == beacons[0]):
+        return Fix.failed(METHOD, "coincident-beacons", "all announced beacon coordinates coincide")
     layout = measurement.layout
     at_origin = np.flatnonzero(np.all(layout.positions == 0.0, axis=1))
     centre = int(at_origin[0]) if len(at_origin) else int(np.argmin(np.linalg.norm(layout.positions, axis=1)))
     planar_z = height if planar else None
     d_hat = np.stack([ranges[role] for role in BEACON_ROLES], axis=1)  # (m, 3)
     counts = np.stack([measurement.observations[role].count for role in BEACON_ROLES], axis=1)
-    w = measurement.model.range_information(d_hat, counts)
+    noise_free = _is_noise_free(measurement.model)
+    w = _weights(measurement.model, d_hat, counts, noise_free)
 
-    theta = _initial_guess(ranges, centre, beacons, planar_z, layout.positions, d_hat, w)
+    try:
+        theta = _initial_guess(ranges, centre, beacons, planar_z, layout.positions, d_hat, w)
+    except np.linalg.LinAlgError:
+        return Fix.failed(METHOD, "not-converged", "no closed-form start from these ranges")
     damping = 1e-3
     d, jac = _predict(theta, planar_z, layout.positions, beacons)
     cost = float(np.sum(w * (d_hat - d) ** 2))
     converged = False
     for _ in range(MAX_ITERATIONS):
-        w = measurement.model.range_information(d, counts)
+        w = _weights(measurement.model, d, counts, noise_free)
         jw = (jac * w[..., None]).reshape(-1, jac.shape[-1])
         normal = jw.T @ jac.reshape(-1, jac.shape[-1])
         grad = jw.T @ (d_hat - d).ravel()
-        step = np.linalg.solve(normal + damping * np.diag(np.diag(normal)), grad)
+        try:
+            step = np.linalg.solve(normal + damping * np.diag(np.diag(normal)), grad)
+        except np.linalg.LinAlgError:
+            # A parameter with no information at all (e.g. z of a coplanar scene, planar=False).
+            return Fix.failed(METHOD, "layout-unsupported", "the Fisher information is singular")
         trial = theta + step
         d_t, jac_t = _predict(trial, planar_z, layout.positions, beacons)
         cost_t = float(np.sum(w * (d_hat - d_t) ** 2))
@@ -117,16 +154,18 @@ def estimate(measurement: Measurement, planar: bool = True, height: float = 0.0)
     if not converged and not np.all(np.isfinite(theta)):
         return Fix.failed(METHOD, "not-converged")
 
-    w = measurement.model.range_information(d, counts)
+    w = _weights(measurement.model, d, counts, noise_free)
     flat = jac.reshape(-1, jac.shape[-1])
     information = (flat * w.ravel()[:, None]).T @ flat
-    try:
-        cov_params = np.linalg.inv(information)
-    except np.linalg.LinAlgError:
+    if not np.all(np.isfinite(information)):
+        return Fix.failed(METHOD, "not-converged")
+    eigenvalues = np.linalg.eigvalsh(information)
+    if not eigenvalues[0] > SINGULAR_TOLERANCE * eigenvalues[-1]:
         return Fix.failed(METHOD, "layout-unsupported", "the Fisher information is singular")
     covariance = np.zeros((4, 4))
     keep = [0, 1, 3] if planar else [0, 1, 2, 3]
-    covariance[np.ix_(keep, keep)] = cov_params
+    if not noise_free:
+        covariance[np.ix_(keep, keep)] = np.linalg.inv(information)
     if planar:
         position = np.array([theta[0], theta[1], height])
         heading = float(theta[2])
