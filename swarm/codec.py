@@ -110,6 +110,7 @@ def encode_inbox(inbox: Inbox) -> bytes:
             "coords": {r: list(c) for r, c in inbox.coordinates.items()},
             "ranges": {r: list(c) for r, c in inbox.ranges.items()},
             "odo": list(inbox.odometry),
+            "lost": list(inbox.lost),
         },
     )
 
@@ -130,6 +131,7 @@ def decode_inbox(payload: bytes) -> Inbox:
         coordinates={str(r): _floats(c, f"coords.{r}", 3) for r, c in coords.items()},
         ranges={str(r): _floats(c, f"ranges.{r}", 3) for r, c in ranges.items()},
         odometry=_floats(d.get("odo"), "odo", 2),
+        lost=_name_list(d, "lost"),
     )
 
 

@@ -140,6 +140,7 @@ class Launcher:
         self.wall_start = time.monotonic()
         self.wall_end: float | None = None
         self.agents = [r.id for r in self.scenario.robots if r.role == "agent"]
+        self.pending_faults = sorted(self.scenario.faults, key=lambda f: f.tick)
 
     # -- processes --------------------------------------------------------------------------
 
@@ -167,13 +168,14 @@ class Launcher:
         ``announce()`` is called once the router's endpoint is known."""
         port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{port}"
-        common = ["--run", self.run_id, "--connect", self.endpoint]
-        medium = ["medium", "--run", self.run_id, *self._scenario_args(), "--wait-for", "recorder,launcher"]
+        lease = ["--lease-ms", str(self.scenario.lease_ms)]
+        common = ["--run", self.run_id, "--connect", self.endpoint, *lease]
+        medium = ["medium", "--run", self.run_id, *lease, *self._scenario_args(), "--wait-for", "recorder,launcher"]
         medium += ["--listen", self.endpoint] if self.transport == "embedded" else ["--connect", self.endpoint]
         if self.realtime:
             medium += ["--realtime", repr(self.realtime)]
         if self.transport == "router":
-            self._spawn("router", "router", ["router", "--listen", self.endpoint])
+            self._spawn("router", "router", ["router", "--listen", self.endpoint, *lease])
         else:
             self._spawn("medium", "medium", medium)
         if announce:
@@ -223,6 +225,7 @@ class Launcher:
             if kind == "truth":
                 tick, ids, _roles, poses = codec.decode_truth(item[1])
                 self.scorer.add_truth(tick, ids, poses)
+                self._inject_faults(tick)
             elif kind == "pose":
                 self.scorer.add_pose(codec.decode_pose(item[1]))
             elif kind == "status":
@@ -277,6 +280,18 @@ class Launcher:
         return True
 
     # -- fault injection --------------------------------------------------------------------
+
+    def _inject_faults(self, tick: int) -> None:
+        """Play the scenario's ``[[faults]]`` that are due at ``tick``."""
+        signals = {"kill": signal.SIGKILL, "pause": signal.SIGSTOP, "resume": signal.SIGCONT}
+        while self.pending_faults and self.pending_faults[0].tick <= tick:
+            fault = self.pending_faults.pop(0)
+            if fault.target in self.children and self.children[fault.target].exit_code is None:
+                self.signal(fault.target, signals[fault.action])
+                self.progress.events.append(
+                    {"tick": tick, "kind": "fault", "robot": fault.target, "text": f"{fault.action} at tick {tick}",
+                     "action": fault.action}
+                )
 
     def signal(self, name: str, signum: int) -> None:
         """Send ``signum`` to process ``name`` (a robot id, ``medium``, ``recorder``, ``router``)."""

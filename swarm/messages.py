@@ -62,7 +62,8 @@ class Inbox:
     Packet ``i`` came from ``sender[i]`` (``role[i]`` is its beacon role or ``""``) and read
     ``readings[i, j]`` at receiver ``j`` of the robot's layout; ``coordinates`` and ``ranges`` hold
     what beacons announced in those packets, per role. ``odometry`` is the noisy
-    ``(distance m, heading change rad)`` the robot's wheels measured.
+    ``(distance m, heading change rad)`` the robot's wheels measured. ``lost`` names the robots
+    that left the swarm since the last inbox (the network tells everyone at the same tick).
     """
 
     tick: int
@@ -73,13 +74,16 @@ class Inbox:
     coordinates: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     ranges: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     odometry: tuple[float, float] = (0.0, 0.0)
+    lost: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
 class RobotSpec:
     """What a robot program is told: its identity, radio, receivers and protocol.
 
-    Built by :func:`swarm.protocol.robot_spec`; it holds no ground truth.
+    Built by :func:`swarm.protocol.robot_spec`; it holds no ground truth. ``beacon_ids`` maps
+    each beacon role to the robot holding it and ``agents`` lists the agents: the roster a real
+    swarm would share, with no positions.
     """
 
     id: str
@@ -91,6 +95,8 @@ class RobotSpec:
     slots_per_tick: int
     channels: tuple[int, ...]
     beacon_channels: dict[str, int]
+    beacon_ids: dict[str, str]
+    agents: tuple[str, ...]
     radio: RadioConfig
     beacons: BeaconsConfig
     agent: AgentConfig

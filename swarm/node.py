@@ -106,4 +106,7 @@ def run_robot(run: str, robot_id: str, bus_config: BusConfig, spec_timeout_s: fl
                 bus.put(keys.tx(burst.channel, robot_id), codec.encode_burst(robot_id, inbox.tick, seq, burst))
             if step.pose is not None:
                 bus.put(keys.pose(robot_id), codec.encode_pose(step.pose))
+            for event_kind, text in step.events:
+                log.info("%s: %s", event_kind, text)
+                bus.put(keys.event(robot_id), codec.encode_event(inbox.tick, event_kind, robot_id, text))
             bus.put(keys.report(robot_id), codec.encode_report(step.report))

@@ -7,10 +7,18 @@ robot and the tick, so the same inboxes give the same reports and fixes anywhere
 
 Agent protocol (the paper's): stand still; for each beacon A, B, C in turn tune the radio to its
 channel and average ``K`` packets per receiver; compute a fix; move; repeat ``fixes`` times.
+
+Beacon failover: when an inbox says a beacon left the swarm, every agent runs the same election
+on the same roster at the same tick: the live agent with the smallest id takes the lost role.
+With the ``surveyed`` localizer it stops, takes the lost beacon's channel and announces its own
+last fix as its global coordinates, so every other agent goes on localizing in the original
+frame. The robot-only (``paper``) setting cannot keep its frame: a new beacon elsewhere would
+define another one, so its agents stop giving fixes and say why (``frame-lost``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -37,6 +45,8 @@ def robot_spec(scenario: Scenario, robot_id: str) -> RobotSpec:
         slots_per_tick=scenario.slots_per_tick,
         channels=scenario.channels,
         beacon_channels=scenario.beacon_channels,
+        beacon_ids={r.role[-1]: r.id for r in scenario.robots if r.role in BEACON_ROLE_NAMES},
+        agents=tuple(r.id for r in scenario.robots if r.role == "agent"),
         radio=scenario.radio,
         beacons=scenario.beacons,
         agent=scenario.agent,
@@ -47,10 +57,12 @@ def robot_spec(scenario: Scenario, robot_id: str) -> RobotSpec:
 
 @dataclass(frozen=True)
 class Step:
-    """What one tick of a program produced."""
+    """What one tick of a program produced: its report, maybe a fix, and events for the log
+    (``(kind, text)`` pairs such as role changes)."""
 
     report: Report
     pose: PoseReport | None = None
+    events: tuple[tuple[str, str], ...] = ()
 
 
 def packets_in_tick(rate_hz: float, dt_s: float, tick: int) -> int:
@@ -70,7 +82,7 @@ class BeaconProgram:
     It transmits throughout (a separate transceiver from its receivers).
     """
 
-    def __init__(self, spec: RobotSpec) -> None:
+    def __init__(self, spec: RobotSpec, coordinates: tuple[float, float, float] | None = None) -> None:
         if spec.role not in BEACON_ROLE_NAMES or spec.channel is None:
             raise ValueError(f"{spec.id}: a beacon needs a beacon role and a channel")
         self.spec = spec
@@ -88,6 +100,8 @@ class BeaconProgram:
         self._heard: dict[str, tuple[float, float, float]] = {}
         #: Why the survey failed, if it did (the beacon then serves without coordinates).
         self.survey_failure: str | None = None
+        if coordinates is not None:  # a replacement: it knows where it stands, no survey
+            self.coordinates, self.phase = tuple(float(v) for v in coordinates), "serve"
 
     @property
     def done(self) -> bool:
@@ -177,6 +191,8 @@ class AgentState:
     plan: list[tuple[float, float, int]] = field(default_factory=list)  # (v, omega, ticks) segments
     last_fix: Fix | None = None
     rejected_readings: int = 0
+    frame_lost: str | None = None  # the lost beacon role, robot-only setting
+    dead_reckoning: np.ndarray | None = None  # (x, y, z, heading): last fix + odometry since
 
 
 class AgentProgram:
@@ -191,6 +207,10 @@ class AgentProgram:
         self.estimator = get_estimator(spec.agent.localizer)
         self.state = AgentState(accumulators={r: _Accumulator.empty(self.layout.size) for r in BEACON_ROLES})
         self._needs_coordinates = spec.agent.localizer == "surveyed"
+        self.live_agents = set(spec.agents)
+        self.live_beacons = dict(spec.beacon_ids)
+        #: Set when this agent won an election: the beacon program it becomes.
+        self.successor: BeaconProgram | None = None
         self._key = name_key(spec.id)
         self._motion = Stream(spec.seed, "motion")
         self._chatter = Stream(spec.seed, "chatter")
@@ -203,6 +223,22 @@ class AgentProgram:
     def step(self, inbox: Inbox) -> Step:
         """Consume one tick's readings; decide this tick's channel, motion and transmissions."""
         state, pose = self.state, None
+        if state.dead_reckoning is not None and inbox.odometry != (0.0, 0.0):
+            # The world's motion model: x += d cos(h), y += d sin(h), then h += dh.
+            distance, turn = inbox.odometry
+            state.dead_reckoning[0] += distance * math.cos(state.dead_reckoning[3])
+            state.dead_reckoning[1] += distance * math.sin(state.dead_reckoning[3])
+            state.dead_reckoning[3] += turn
+        events = self._membership(inbox.lost) if inbox.lost else ()
+        if self.successor is not None:
+            step = self.successor.step(inbox)
+            return Step(step.report, None, events + step.events)
+        if state.frame_lost is not None and state.phase != "done":
+            # Say it once, as a fix that failed, and stop: any later fix would be in another frame.
+            lost = Fix.failed(self.spec.agent.localizer, "frame-lost", f"beacon {state.frame_lost} is gone")
+            pose = PoseReport(self.spec.id, inbox.tick, state.fixes, lost)
+            state.fixes += 1
+            state.phase, state.plan = "done", []
         if state.phase == "measure":
             self._collect(inbox)
             acc = state.accumulators[BEACON_ROLES[state.target]]
@@ -218,7 +254,39 @@ class AgentProgram:
         report = Report(
             self.spec.id, inbox.tick, channel, self._chatter_bursts(inbox.tick), command, state.fixes, self.done
         )
-        return Step(report, pose)
+        return Step(report, pose, events)
+
+    def _membership(self, lost: tuple[str, ...]) -> tuple[tuple[str, str], ...]:
+        """Update the roster; on a lost beacon, run the election (module docstring)."""
+        events = []
+        self.live_agents.difference_update(lost)
+        for role, holder in list(self.live_beacons.items()):
+            if holder not in lost:
+                continue
+            del self.live_beacons[role]
+            events.append(("beacon-lost", f"{self.spec.id} saw beacon {role} ({holder}) leave"))
+            # Readings of the lost beacon (and any fix in progress) are void.
+            self.state.accumulators = {r: _Accumulator.empty(self.layout.size) for r in BEACON_ROLES}
+            self.state.target = 0
+            if not self._needs_coordinates:
+                self.state.frame_lost = role
+                events.append(("frame-lost", f"{self.spec.id}: robot-only localization cannot keep the frame without {role}"))
+                continue
+            elected = min(self.live_agents) if self.live_agents else None
+            self.live_beacons[role] = elected
+            if elected == self.spec.id and self.successor is None:
+                events.append(self._take_role(role))
+        return tuple(events)
+
+    def _take_role(self, role: str) -> tuple[str, str]:
+        # Where it stands now: its last fix, carried forward by odometry since.
+        if self.state.dead_reckoning is None:
+            return ("failover-failed", f"{self.spec.id} was elected beacon {role} but has no fix to announce")
+        coordinates = tuple(float(v) for v in self.state.dead_reckoning[:3])
+        spec = dataclasses.replace(self.spec, role=f"beacon-{role}", channel=self.spec.beacon_channels[role])
+        self.successor = BeaconProgram(spec, coordinates=coordinates)
+        self.state.phase, self.state.plan = "done", []
+        return ("role-change", f"{self.spec.id} became beacon {role} at {', '.join(f'{v:.3f}' for v in coordinates)}")
 
     def _collect(self, inbox: Inbox) -> None:
         role = BEACON_ROLES[self.state.target]
@@ -253,6 +321,8 @@ class AgentProgram:
         report = PoseReport(self.spec.id, tick, state.fixes, fix)
         state.fixes += 1
         state.last_fix = fix
+        if fix.ok:
+            state.dead_reckoning = np.array([*fix.position, fix.heading], dtype=float)
         state.accumulators = {r: _Accumulator.empty(self.layout.size) for r in BEACON_ROLES}
         state.target = 0
         if state.fixes >= self.spec.agent.fixes:

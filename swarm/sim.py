@@ -3,7 +3,8 @@
 It drives the same :class:`swarm.world.World` the medium service runs and the same robot
 programs the robot processes run, in the same order per tick (reports of tick ``k``, then
 deliveries, then inboxes of ``k + 1``), so a scenario and seed give the same fixes here and
-through ``swarm launch``.
+through ``swarm launch``. Scheduled robot faults (``[[faults]]``) take the robot out of the world
+at their tick, as the medium does when a robot's liveliness token goes.
 """
 
 from __future__ import annotations
@@ -18,21 +19,28 @@ from .world import World
 
 @dataclass(frozen=True)
 class BatchResult:
-    """Fixes of a batch run (in the order they were made) and how many ticks it took."""
+    """Fixes of a batch run (in the order they were made), its events (``{"tick", "kind",
+    "robot", "text"}``, as in a launch summary) and how many ticks it took."""
 
     fixes: list[FixRecord]
     ticks: int
     completed: bool
+    events: list[dict]
 
 
 def run_batch(scenario: Scenario) -> BatchResult:
     """Run ``scenario`` to completion (every agent done) or ``max_ticks``."""
     world = World(scenario)
     programs = {rid: make_program(robot_spec(scenario, rid)) for rid in world.ids}
-    agents = [p for p in programs.values() if isinstance(p, AgentProgram)]
+    faults = [f for f in scenario.faults if f.target in programs and f.action in ("kill", "pause")]
     inboxes = world.initial_inboxes()
     records: list[FixRecord] = []
+    events: list[dict] = []
     for tick in range(scenario.max_ticks):
+        for fault in (f for f in faults if f.tick == tick and f.target in programs):
+            world.remove(fault.target)
+            del programs[fault.target]
+            events.append({"tick": tick, "kind": "robot-lost", "robot": fault.target, "text": f"{fault.action}ed"})
         truth = world.truth()
         reports = {}
         for rid, program in programs.items():
@@ -40,7 +48,8 @@ def run_batch(scenario: Scenario) -> BatchResult:
             reports[rid] = step.report
             if step.pose is not None:
                 records.append(score(step.pose, truth[world.index[rid]], scenario.dt_s))
-        if all(agent.done for agent in agents):
-            return BatchResult(records, tick + 1, True)
+            events.extend({"tick": tick, "kind": kind, "robot": rid, "text": text} for kind, text in step.events)
+        if all(p.done for p in programs.values() if isinstance(p, AgentProgram)):
+            return BatchResult(records, tick + 1, True, events)
         inboxes = world.step(reports)
-    return BatchResult(records, scenario.max_ticks, False)
+    return BatchResult(records, scenario.max_ticks, False, events)

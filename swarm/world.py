@@ -45,6 +45,7 @@ class World:
         #: The global frame of the beacons' true positions, to express truth as robots see it.
         self.frame: Frame = beacon_frame(a, b, c)
         self.tick = 0
+        self._lost: list[str] = []
         # Receiver rows are fixed; their positions change only when a robot moves.
         self._rx_owner = np.concatenate([np.full(l.size, i) for i, l in enumerate(self.layouts)])
         self._rx_index = np.concatenate([np.arange(l.size) for l in self.layouts])
@@ -52,8 +53,11 @@ class World:
         self._rx_position = np.concatenate([receiver_positions(self.poses[i], l)[0] for i, l in enumerate(self.layouts)])
 
     def remove(self, robot_id: str) -> None:
-        """Drop a robot that died: it no longer transmits, receives or moves."""
-        self.alive[self.index[robot_id]] = False
+        """Drop a robot that died: it no longer transmits, receives or moves, and every other
+        robot's next inbox says so."""
+        if self.alive[self.index[robot_id]]:
+            self.alive[self.index[robot_id]] = False
+            self._lost.append(robot_id)
 
     def truth(self) -> np.ndarray:
         """Every robot's true pose ``(x, y, z, heading)`` in the beacons' global frame, (N, 4)."""
@@ -84,6 +88,7 @@ class World:
         inboxes = {}
         bounds = np.searchsorted(deliveries.robot, np.arange(len(self.ids) + 1))
         odometry = self._move(order, reports)
+        lost, self._lost = tuple(self._lost), []
         for i in order:
             lo, hi = bounds[i], bounds[i + 1]
             packets = deliveries.packet[lo:hi]
@@ -102,6 +107,7 @@ class World:
                 coordinates=coords,
                 ranges=ranges,
                 odometry=odometry[i],
+                lost=lost,
             )
         self.tick = tick + 1
         return inboxes
