@@ -37,6 +37,7 @@ from .process import Mailbox
 #: Grace periods of the shutdown sequence, seconds.
 EXIT_GRACE_S = 2.0
 TERM_GRACE_S = 1.0
+RECORDER_GRACE_S = 3.0  # > the recorder's own drain timeout
 #: Wait at most this long after the end for fixes the medium counted to reach the launcher.
 DRAIN_TIMEOUT_S = 3.0
 
@@ -319,8 +320,8 @@ class Launcher:
             [c for c in self.children.values() if c.kind in ("robot", "medium") and c.kind != host],
             [c for c in self.children.values() if c.kind == "recorder"],
         ]
-        for group in order:
-            self._stop_group(group)
+        for group, grace in zip(order, (EXIT_GRACE_S, RECORDER_GRACE_S)):
+            self._stop_group(group, grace=grace)
         if self.bus is not None:
             self.poll(0.0)
             self.bus.close()
@@ -328,7 +329,7 @@ class Launcher:
         self.poll(0.0)
         return EXIT_FAILED if (self.crashed or self.progress.state != "finished") else EXIT_OK
 
-    def _stop_group(self, group: list[Child], terminate: bool = False) -> None:
+    def _stop_group(self, group: list[Child], terminate: bool = False, grace: float = EXIT_GRACE_S) -> None:
         """Let ``group`` exit on the shutdown message (or SIGTERM it at once with ``terminate``),
         then escalate to SIGTERM and SIGKILL after grace periods."""
         for child in group:
@@ -337,15 +338,14 @@ class Launcher:
                 os.kill(child.popen.pid, signal.SIGCONT)
             if terminate and child.exit_code is None:
                 child.popen.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + EXIT_GRACE_S
-        for sig, grace in ((None, EXIT_GRACE_S), (signal.SIGTERM, TERM_GRACE_S), (signal.SIGKILL, TERM_GRACE_S)):
+        for sig, wait_s in ((None, grace), (signal.SIGTERM, TERM_GRACE_S), (signal.SIGKILL, TERM_GRACE_S)):
             running = [c for c in group if c.exit_code is None]
             if not running:
                 return
             if sig is not None:
                 for child in running:
                     child.popen.send_signal(sig)
-            deadline = time.monotonic() + grace
+            deadline = time.monotonic() + wait_s
             for child in running:
                 try:
                     child.popen.wait(max(0.0, deadline - time.monotonic()))
