@@ -10,6 +10,7 @@ then announces ``finished`` and serves until the launcher's shutdown.
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -35,10 +36,16 @@ class _TickAnswers:
 
     reports: dict[str, tuple[Report, int]] = field(default_factory=dict)
     bursts: dict[str, dict[int, Burst]] = field(default_factory=dict)
+    completed: set[str] = field(default_factory=set)
 
-    def complete(self, robot: str) -> bool:
+    def update(self, robot: str) -> bool:
+        """Note that ``robot`` may now be complete (its report and every burst it announced are
+        in); returns whether it is."""
         entry = self.reports.get(robot)
-        return entry is not None and len(self.bursts.get(robot, {})) >= entry[1]
+        if entry is not None and len(self.bursts.get(robot, {})) >= entry[1]:
+            self.completed.add(robot)
+            return True
+        return False
 
     def report(self, robot: str) -> Report:
         report, n = self.reports[robot]
@@ -71,6 +78,7 @@ class Medium:
         self.fixes: dict[str, int] = {rid: 0 for rid in self.agents}
         self.lost: set[str] = set()
         self.answers: dict[int, _TickAnswers] = {}
+        self._lock = threading.Lock()  # answers, alive sets and rejections, shared with callbacks
         self.stopping = False
         self.signalled = False
         #: Hosting the router, the medium outlives the others' shutdown: they need it to leave.
@@ -81,8 +89,9 @@ class Medium:
     def declare(self) -> None:
         keys, post = self.keys, self.mailbox.post
         self.bus.serve(keys.spec("*"), self._serve_spec)
-        self.bus.subscribe(keys.report("*"), lambda k, p: post("report", k, p))
-        self.bus.subscribe(keys.tx("*", "*"), lambda k, p: post("tx", k, p))
+        # Reports and bursts are filed on Zenoh's threads; the main thread wakes once per tick.
+        self.bus.subscribe(keys.report("*"), lambda k, p: self._answer(self._on_report, k, p))
+        self.bus.subscribe(keys.tx("*", "*"), lambda k, p: self._answer(self._on_burst, k, p))
         self.bus.subscribe(keys.control, lambda k, p: post("control", k, p))
         self.bus.watch_liveliness(keys.alive("*", "*"), lambda k, alive: post("alive", k, alive))
         self.bus.serve(keys.introspect("medium"), lambda _k: codec.encode_names("introspect", self.bus.subscriptions))
@@ -115,11 +124,17 @@ class Medium:
             except codec.CodecError as exc:
                 self.rejections.reject(exc.reason, str(exc))
         elif kind == "alive":
-            self._on_liveliness(item[1], item[2])
-        elif kind == "report":
-            self._on_report(item[1], item[2])
-        elif kind == "tx":
-            self._on_burst(item[1], item[2])
+            with self._lock:
+                self._on_liveliness(item[1], item[2])
+
+    def _answer(self, handler, key: str, payload: bytes) -> None:
+        """File a report or burst (on a Zenoh thread); wake the main thread when the tick is in."""
+        with self._lock:
+            robot = handler(key, payload)
+            answers = self.answers.get(self.world.tick)
+            if robot is not None and answers is not None and answers.update(robot):
+                if self.alive_robots <= answers.completed:
+                    self.mailbox.post("complete")
 
     def _on_liveliness(self, key: str, alive: bool) -> None:
         try:
@@ -169,37 +184,41 @@ class Medium:
             return False
         return True
 
-    def _on_report(self, key: str, payload: bytes) -> None:
+    def _on_report(self, key: str, payload: bytes) -> str | None:
+        """File a report; returns its robot, or None when it was rejected."""
         try:
             report, n_bursts = codec.decode_report(payload)
         except codec.CodecError as exc:
             self.rejections.reject(exc.reason, f"report on {key}: {exc}")
-            return
+            return None
         robot = self._sender(key, report.robot, "report")
         if robot is None or not self._check_tick(report.tick, robot, "report"):
-            return
+            return None
         answers = self.answers.setdefault(report.tick, _TickAnswers())
         if robot in answers.reports:
             self.rejections.reject("duplicate", f"second report of {robot} for tick {report.tick}")
-            return
+            return None
         answers.reports[robot] = (report, n_bursts)
+        return robot
 
-    def _on_burst(self, key: str, payload: bytes) -> None:
+    def _on_burst(self, key: str, payload: bytes) -> str | None:
+        """File a burst; returns its robot, or None when it was rejected."""
         try:
             robot_claim, tick, seq, burst = codec.decode_burst(payload)
         except codec.CodecError as exc:
             self.rejections.reject(exc.reason, f"tx on {key}: {exc}")
-            return
+            return None
         robot = self._sender(key, robot_claim, "tx")
         if robot is None or not self._check_tick(tick, robot, "tx"):
-            return
+            return None
         if self.keys.parse(key)[1] != str(burst.channel):
             self.rejections.reject("mismatch", f"tx on {key} claims channel {burst.channel}")
-            return
+            return None
         if burst.channel not in self.scenario.channels or any(s >= self.scenario.slots_per_tick for s in burst.slots):
             self.rejections.reject("field", f"tx of {robot}: channel {burst.channel} or slots {burst.slots} out of range")
-            return
+            return None
         self.answers.setdefault(tick, _TickAnswers()).bursts.setdefault(robot, {})[seq] = burst
+        return robot
 
     # -- the run ----------------------------------------------------------------------------
 
@@ -247,7 +266,8 @@ class Medium:
                     self.fixes[rid] = report.fixes
                     if report.done:
                         self.done.add(rid)
-            self.answers.pop(tick, None)
+            with self._lock:
+                self.answers.pop(tick, None)
             live_agents = self.agents & self.alive_robots
             if live_agents <= self.done:
                 detail = "every agent is done" if live_agents else "no agent left"
@@ -287,10 +307,10 @@ class Medium:
     def _collect(self, tick: int) -> dict[str, Report] | None:
         """Block until every live robot answered ``tick``; None when stopping."""
         while not self.stopping:
-            answers = self.answers.get(tick)
-            live = [rid for rid in self.world.ids if rid in self.alive_robots]
-            if answers is not None and all(answers.complete(rid) for rid in live):
-                return {rid: answers.report(rid) for rid in live}
+            with self._lock:
+                answers = self.answers.setdefault(tick, _TickAnswers())
+                if self.alive_robots <= answers.completed:
+                    return {rid: answers.report(rid) for rid in self.world.ids if rid in self.alive_robots}
             item = self.mailbox.take(0.5)
             if item is not None:
                 self.handle(item)

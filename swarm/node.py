@@ -16,7 +16,7 @@ from .keys import Keys
 from .process import Mailbox, Rejections, setup_logging, stop_on_signals
 from .protocol import make_program
 
-EXIT_OK, EXIT_NO_SPEC, EXIT_MEDIUM_LOST, EXIT_BUS = 0, 4, 5, 6
+EXIT_OK, EXIT_NO_SPEC, EXIT_MEDIUM_LOST, EXIT_BUS, EXIT_PROGRAM_FAILED = 0, 4, 5, 6, 7
 
 
 def wait_for_medium(mailbox: Mailbox, timeout_s: float) -> str | None:
@@ -67,40 +67,27 @@ def run_robot(run: str, robot_id: str, bus_config: BusConfig, spec_timeout_s: fl
             log.error("the medium has no spec for %r", robot_id)
             return EXIT_NO_SPEC
         program = make_program(spec)
-        bus.subscribe(keys.rx(robot_id), lambda _k, p: mailbox.post("rx", p))
-        bus.subscribe(keys.control, lambda _k, p: mailbox.post("control", p))
-        bus.serve(keys.introspect(robot_id), lambda _k: codec.encode_names("introspect", bus.subscriptions))
-        bus.declare_token(keys.alive("robot", robot_id))
-        log.info("ready as %s", spec.role)
-        expected_tick = 0
-        while True:
-            item = mailbox.take(timeout_s=1.0)
-            if item is None:
-                continue
-            kind = item[0]
-            if kind == "signal":
-                return EXIT_OK
-            if kind == "medium" and not item[1]:
-                log.error("the medium is gone; stopping")
-                return EXIT_MEDIUM_LOST
-            if kind == "control":
-                try:
-                    if codec.decode_control(item[1]) == "shutdown":
-                        return EXIT_OK
-                except codec.CodecError as exc:
-                    rejections.reject(exc.reason, str(exc))
-                continue
-            if kind != "rx":
-                continue
+        expected_tick = [0]
+
+        def on_inbox(_key: str, payload: bytes) -> None:
+            # Runs on Zenoh's thread: one tick's work without waking the main thread. A bug in
+            # the program must end the process visibly, not leave the swarm waiting.
             try:
-                inbox = codec.decode_inbox(item[1])
+                handle_inbox(payload)
+            except Exception:
+                log.exception("the robot program failed")
+                mailbox.post("crash")
+
+        def handle_inbox(payload: bytes) -> None:
+            try:
+                inbox = codec.decode_inbox(payload)
             except codec.CodecError as exc:
                 rejections.reject(exc.reason, str(exc))
-                continue
-            if inbox.tick < expected_tick:
-                rejections.reject("stale-tick", f"inbox of tick {inbox.tick} after {expected_tick - 1}")
-                continue
-            expected_tick = inbox.tick + 1
+                return
+            if inbox.tick < expected_tick[0]:
+                rejections.reject("stale-tick", f"inbox of tick {inbox.tick} after {expected_tick[0] - 1}")
+                return
+            expected_tick[0] = inbox.tick + 1
             step = program.step(inbox)
             for seq, burst in enumerate(step.report.bursts):
                 bus.put(keys.tx(burst.channel, robot_id), codec.encode_burst(robot_id, inbox.tick, seq, burst))
@@ -110,3 +97,27 @@ def run_robot(run: str, robot_id: str, bus_config: BusConfig, spec_timeout_s: fl
                 log.info("%s: %s", event_kind, text)
                 bus.put(keys.event(robot_id), codec.encode_event(inbox.tick, event_kind, robot_id, text))
             bus.put(keys.report(robot_id), codec.encode_report(step.report))
+
+        bus.subscribe(keys.rx(robot_id), on_inbox)
+        bus.subscribe(keys.control, lambda _k, p: mailbox.post("control", p))
+        bus.serve(keys.introspect(robot_id), lambda _k: codec.encode_names("introspect", bus.subscriptions))
+        bus.declare_token(keys.alive("robot", robot_id))
+        log.info("ready as %s", spec.role)
+        while True:
+            item = mailbox.take(timeout_s=1.0)
+            if item is None:
+                continue
+            kind = item[0]
+            if kind == "signal":
+                return EXIT_OK
+            if kind == "crash":
+                return EXIT_PROGRAM_FAILED
+            if kind == "medium" and not item[1]:
+                log.error("the medium is gone; stopping")
+                return EXIT_MEDIUM_LOST
+            if kind == "control":
+                try:
+                    if codec.decode_control(item[1]) == "shutdown":
+                        return EXIT_OK
+                except codec.CodecError as exc:
+                    rejections.reject(exc.reason, str(exc))

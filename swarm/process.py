@@ -81,10 +81,15 @@ class Rejections:
         self._log = log
         self._interval = interval_s
         self._last: dict[str, float] = {}
+        self._lock = threading.Lock()  # callers may be Zenoh threads and the main thread
 
     def reject(self, kind: str, detail: str) -> None:
-        self.counts[kind] += 1
-        now = time.monotonic()
-        if now - self._last.get(kind, -1e9) >= self._interval:
-            self._last[kind] = now
-            self._log.warning("rejected %s (%d so far): %s", kind, self.counts[kind], detail)
+        with self._lock:
+            self.counts[kind] += 1
+            count = self.counts[kind]
+            now = time.monotonic()
+            due = now - self._last.get(kind, -1e9) >= self._interval
+            if due:
+                self._last[kind] = now
+        if due:
+            self._log.warning("rejected %s (%d so far): %s", kind, count, detail)
