@@ -1,10 +1,12 @@
 """The recorder: the only process that imports rerun. Writes a run to one ``.rrd`` file.
 
-It subscribes to truth, poses, events and status and logs them on two timelines, ``sim_time``
-(seconds of simulated time) and ``tick``. Entity paths:
+It subscribes to truth, poses, events, status and the robots' inboxes (``rx/*``, read only: the
+wire is the medium's, unchanged; only the RSSI robot's are decoded) and logs them on two
+timelines, ``sim_time`` (seconds of simulated time) and ``tick``. Entity paths:
 
 ==========================================  ==================================================
-``/world/beacons/<id>``                     Points3D, a beacon's true position, labelled
+``/world/beacons/<id>``                     Points3D, a beacon's true position, labelled; with
+                                            AnyValues ``position`` (float64 x, y, z), ``role``
 ``/world/robots/<id>/truth``                Points3D, true position, every tick
 ``/world/robots/<id>/truth/heading``        Arrows3D, true heading, every tick
 ``/world/robots/<id>/trail``                LineStrips3D, the path so far, at each fix
@@ -12,10 +14,23 @@ It subscribes to truth, poses, events and status and logs them on two timelines,
 ``/world/robots/<id>/estimate/heading``     Arrows3D, each fix's estimated heading
 ``/world/robots/<id>/error``                LineStrips3D, truth to estimate, at each fix
 ``/world/robots/<id>/uncertainty``          Ellipsoids3D, 2-sigma ellipse (fixes with covariance)
+``/fixes/<id>``                             AnyValues, every fix (failed ones too) as float64,
+                                            the fields of :class:`~swarm.evaluate.FixRecord`
+                                            (see :data:`FIX_FIELDS`); the row's ``tick`` is
+                                            the fix's tick. ``swarm report`` rebuilds from it
 ``/metrics/error/<id>``                     Scalars, position error of each fix, metres
+``/metrics/rssi/<id>/ch<channel>``          Scalars, mean RSSI over every packet and receiver
+                                            the RSSI robot (the first agent, or
+                                            ``Recorder(rssi_robot=...)``) heard on ``channel``
+                                            during a tick (in the radio model's unit), logged
+                                            at that tick
 ``/metrics/rejections/<kind>``              Scalars, input rejected by the medium, at the end
 ``/events``                                 TextLog: start, robots lost, finish, rejections
 ==========================================  ==================================================
+
+The recording also holds a blueprint (:func:`blueprint`), sent once the first truth names the
+robots: the arena in 3D on the left; on the right, the error of every robot over sim time, the
+RSSI per channel of the first agent, and tabs with the event log and the table of fixes.
 
 All positions are in the beacons' global frame (A at the origin, B on +x).
 """
@@ -26,11 +41,13 @@ import time
 
 import numpy as np
 import rerun as rr
+import rerun.blueprint as rrb
 
 from swarm import codec
 from swarm.bus import Bus, BusConfig, BusError
 from swarm.evaluate import FixRecord, FixScorer
-from swarm.keys import Keys
+from swarm.keys import KeyExprError, Keys
+from swarm.messages import RADIO_OFF, Inbox
 from swarm.process import Mailbox, setup_logging, stop_on_signals
 
 APP_ID = "rssi-swarm"
@@ -38,8 +55,19 @@ EXIT_OK, EXIT_BUS = 0, 6
 ARROW_M = 0.3
 #: Keep every this many ticks of a robot's path in its trail.
 TRAIL_EVERY = 5
-#: On shutdown, wait at most this long for fixes the medium counted but that have not arrived.
-DRAIN_TIMEOUT_S = 3.0
+#: On shutdown, wait at most this long for fixes the medium counted but that have not arrived
+#: (the launcher's grace for the recorder is longer).
+DRAIN_TIMEOUT_S = 2.0
+#: The AnyValues fields logged on ``/fixes/<id>`` per fix, as ``FixRecord`` attributes. Floats are
+#: float64 (exact); ``truth``/``estimate`` hold 3 values, ``covariance`` the n x n matrix row by
+#: row. A field that is None (a failed fix has no estimate) has no value in its row (it is
+#: dropped while the field is untyped, else logged empty); the reader maps both back to None.
+FIX_FIELDS = (
+    "index", "sim_time_s", "method", "truth", "truth_heading_rad", "estimate", "heading_rad",
+    "error_m", "heading_error_rad", "reason", "covariance",
+)
+#: Timelines of the recording (never component names).
+TIMELINES = ("tick", "sim_time", "log_time")
 
 
 def heading_vector(heading: float) -> list[float]:
@@ -54,30 +82,93 @@ def covariance_ellipse(covariance: np.ndarray) -> tuple[list[float], list[float]
     return [float(half[1]), float(half[0]), 0.01], [0.0, 0.0, float(np.sin(angle / 2)), float(np.cos(angle / 2))]
 
 
+def blueprint(rssi_robot: str | None = None) -> rrb.Blueprint:
+    """The layout a session opens with.
+
+    Left (3/5 of the width): ``/world`` in 3D (beacons labelled, true and estimated poses with
+    heading arrows, error lines, uncertainty ellipses, trails). Right, top to bottom: every
+    robot's error over sim time (``/metrics/error``), the RSSI per channel of ``rssi_robot``
+    (``/metrics/rssi/<rssi_robot>``; every robot's when None), and tabs with the event log
+    (``/events``) and the table of fixes (``/fixes``). The time panel shows ``sim_time``.
+    """
+    rssi = "/metrics/rssi" if rssi_robot is None else f"/metrics/rssi/{rssi_robot}"
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="/world", name="Arena"),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="/metrics/error", name="Position error (m)"),
+                rrb.TimeSeriesView(origin=rssi, name=f"RSSI per channel: {rssi_robot or 'all robots'}"),
+                rrb.Tabs(
+                    rrb.TextLogView(origin="/events", name="Events"),
+                    rrb.DataframeView(origin="/fixes", name="Fixes"),
+                ),
+                row_shares=[1, 1, 1],
+            ),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(timeline="sim_time"),
+    )
+
+
+def fix_values(record: FixRecord) -> dict:
+    """The AnyValues of ``record`` on ``/fixes/<id>`` (:data:`FIX_FIELDS`, float64)."""
+    values = {}
+    for name in FIX_FIELDS:
+        value = getattr(record, name)
+        if value is None:
+            pass  # dropped while untyped, else an empty value: the row has none
+        elif name == "covariance":
+            value = np.asarray(value, dtype=np.float64).ravel()
+        elif name in ("truth", "estimate"):
+            value = np.asarray(value, dtype=np.float64)
+        elif isinstance(value, float):
+            value = np.float64(value)
+        values[name] = value
+    return values
+
+
 class Recorder:
     """Turns the run's messages into Rerun log calls."""
 
-    def __init__(self, rec: rr.RecordingStream, dt_s: float) -> None:
+    def __init__(self, rec: rr.RecordingStream, dt_s: float, rssi_robot: str | None = None) -> None:
         self.rec = rec
+        #: Whose RSSI is logged: this robot, or (None) the first agent the first truth names.
+        self.rssi_robot = rssi_robot
         self.dt_s = dt_s
         self.scorer = FixScorer(dt_s)
         self.trails: dict[str, list[list[float]]] = {}
         self.beacons: dict[str, np.ndarray] = {}
         self.expected: dict[str, int] = {}
         self.finished = False
+        self.blueprint_sent = False
+        self._series: set[str] = set()
 
     def at(self, tick: int) -> None:
         self.rec.set_time("tick", sequence=tick)
         self.rec.set_time("sim_time", duration=tick * self.dt_s)
 
+    def send_blueprint(self, rssi_robot: str | None) -> None:
+        """Send :func:`blueprint` (once) as the active and default layout."""
+        if not self.blueprint_sent:
+            self.blueprint_sent = True
+            self.rec.send_blueprint(blueprint(rssi_robot), make_active=True, make_default=True)
+
     def truth(self, tick: int, ids, roles, poses: np.ndarray) -> None:
+        if self.rssi_robot is None:
+            agents = [rid for rid, role in zip(ids, roles) if role == "agent"]
+            self.rssi_robot = agents[0] if agents else (ids[0] if ids else None)
+        self.send_blueprint(self.rssi_robot)
         self.at(tick)
         for rid, role, pose in zip(ids, roles, poses):
             if role.startswith("beacon"):
                 if rid not in self.beacons or not np.array_equal(self.beacons[rid], pose):
                     self.beacons[rid] = pose
                     label = f"{rid} ({role})"
-                    self.rec.log(f"/world/beacons/{rid}", rr.Points3D([pose[:3]], labels=[label], radii=[0.2]))
+                    self.rec.log(
+                        f"/world/beacons/{rid}",
+                        rr.Points3D([pose[:3]], labels=[label], radii=[0.2], show_labels=True),
+                        rr.AnyValues(position=np.asarray(pose[:3], dtype=np.float64), role=role),
+                    )
                 continue
             base = f"/world/robots/{rid}"
             self.rec.log(f"{base}/truth", rr.Points3D([pose[:3]], radii=[0.1]))
@@ -91,15 +182,42 @@ class Recorder:
         for record in self.scorer.add_pose(report):
             self.fix(record)
 
+    def _series_style(self, path: str, style) -> None:
+        if path not in self._series:
+            self._series.add(path)
+            self.rec.log(path, style, static=True)
+
+    def wants_rx(self, key: str) -> bool:
+        """Whether the inbox on ``key`` (``.../rx/<robot>``) is the RSSI robot's (cheap: it runs
+        in the bus's callback thread for every robot's inbox)."""
+        robot = self.rssi_robot
+        return robot is None or key.endswith("/" + robot)
+
+    def rx(self, robot: str, inbox: Inbox) -> None:
+        """Log the mean RSSI the RSSI robot heard during the tick before ``inbox.tick``, on the
+        channel it listened to; inboxes of other robots are ignored."""
+        if robot != self.rssi_robot:
+            return
+        readings = np.asarray(inbox.readings, dtype=float)
+        readings = readings[np.isfinite(readings)]
+        if inbox.channel == RADIO_OFF or readings.size == 0 or inbox.tick < 1:
+            return
+        path = f"/metrics/rssi/{robot}/ch{inbox.channel}"
+        self._series_style(path, rr.SeriesPoints(names=[f"ch {inbox.channel}"], marker_sizes=[2.0]))
+        self.at(inbox.tick - 1)
+        self.rec.log(path, rr.Scalars(float(readings.mean())))
+
     def fix(self, record: FixRecord) -> None:
         self.at(record.tick)
         base = f"/world/robots/{record.robot}"
+        self.rec.log(f"/fixes/{record.robot}", rr.AnyValues(**fix_values(record)))
         if record.estimate is None:
             self.rec.log("/events", rr.TextLog(f"{record.robot}: fix {record.index} failed: {record.reason}", level="WARN"))
             return
         self.rec.log(f"{base}/estimate", rr.Points3D([record.estimate], radii=[0.08]))
         self.rec.log(f"{base}/estimate/heading", rr.Arrows3D(origins=[record.estimate], vectors=[heading_vector(record.heading_rad)]))
         self.rec.log(f"{base}/error", rr.LineStrips3D([[record.truth, record.estimate]]))
+        self._series_style(f"/metrics/error/{record.robot}", rr.SeriesLines(names=[record.robot]))
         self.rec.log(f"/metrics/error/{record.robot}", rr.Scalars(record.error_m))
         if record.covariance is not None:
             half, quat = covariance_ellipse(np.array(record.covariance))
@@ -124,15 +242,22 @@ class Recorder:
         return self.finished and all(self.scorer.scored(r) >= n for r, n in self.expected.items())
 
 
+def open_recording(run: str, output: str, viewer_urls: list[str] = ()) -> rr.RecordingStream:
+    """The recording of run ``run``: written to ``output``, streamed to ``viewer_urls``.
+
+    Finish it with ``flush()`` and ``disconnect()``, which finalize the file."""
+    rec = rr.RecordingStream(APP_ID, recording_id=run)
+    rec.set_sinks(rr.FileSink(output), *[rr.GrpcSink(url) for url in viewer_urls])
+    return rec
+
+
 def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, viewer_urls: list[str] = ()) -> int:
     """Record run ``run`` into ``output`` (and stream to the Rerun viewers at ``viewer_urls``)."""
     log = setup_logging("recorder")
     keys = Keys(run)
     mailbox = Mailbox()
     stop_on_signals(mailbox)
-    rec = rr.RecordingStream(APP_ID, recording_id=run)
-    sinks = [rr.FileSink(output)] + [rr.GrpcSink(url) for url in viewer_urls]
-    rec.set_sinks(*sinks)
+    rec = open_recording(run, output, viewer_urls)
     recorder = Recorder(rec, dt_s)
     try:
         bus = Bus(bus_config)
@@ -148,6 +273,7 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
             bus.subscribe(keys.event("*"), lambda _k, p: post("event", p))
             bus.subscribe(keys.status, lambda _k, p: post("status", p))
             bus.subscribe(keys.control, lambda _k, p: post("control", p))
+            bus.subscribe(keys.rx("*"), lambda k, p: recorder.wants_rx(k) and post("rx", p, k))
             bus.serve(keys.introspect("recorder"), lambda _k: codec.encode_names("introspect", bus.subscriptions))
             bus.declare_token(keys.alive("service", "recorder"))
             log.info("recording to %s", output)
@@ -156,9 +282,10 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
                 item = mailbox.take(0.2)
                 if item is None:
                     continue
-                kind, payload = item
+                kind, payload = item[0], item[1]
                 if kind == "signal" or kind == "control":
-                    stop_at = stop_at or time.monotonic() + DRAIN_TIMEOUT_S
+                    # After a finished run, wait briefly for fixes still in flight; else stop now.
+                    stop_at = stop_at or time.monotonic() + (DRAIN_TIMEOUT_S if recorder.finished else 0.0)
                     continue
                 try:
                     if kind == "truth":
@@ -169,7 +296,9 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
                         recorder.event(codec.decode_event(payload))
                     elif kind == "status":
                         recorder.status(codec.decode_status(payload))
-                except codec.CodecError as exc:
+                    elif kind == "rx":
+                        recorder.rx(keys.parse(item[2])[1], codec.decode_inbox(payload))
+                except (codec.CodecError, KeyExprError) as exc:
                     counts["rejected"] += 1
                     log.warning("rejected %s payload: %s", kind, exc)
             for item in mailbox.drain():  # what arrived while finishing
@@ -179,6 +308,7 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
                     except codec.CodecError:
                         counts["rejected"] += 1
     finally:
+        recorder.send_blueprint(None)  # a run that never ticked still opens laid out
         rec.flush()
         rec.disconnect()
     log.info("wrote %s (%d fixes)", output, len(recorder.scorer.records))
@@ -189,25 +319,51 @@ class Session:
     """A recorded ``.rrd`` read back: per entity path, its rows on the ``tick`` timeline.
 
     ``rows(path)`` counts temporal rows; ``column(path, component)`` lists a component's values
-    (e.g. ``"Scalars:scalars"``, ``"Points3D:positions"``, ``"TextLog:text"``) in tick order.
+    (e.g. ``"Scalars:scalars"``, ``"Points3D:positions"``, ``"TextLog:text"``, or an AnyValues
+    name such as ``"truth"``) in tick order; ``values(path)`` gives every row as
+    ``(tick, {component: batch})``. ``views`` lists the views of the recording's blueprint.
     """
 
     def __init__(self, path: str) -> None:
         reader = rr.chunk.RrdReader(path)
         self.recordings = [(s.application_id, s.recording_id) for s in reader.recordings()]
+        self.blueprints = [(s.application_id, s.recording_id) for s in reader.blueprints()]
         self._data: dict[str, list[tuple[int, dict]]] = {}
         for chunk in reader.stream().to_chunks():
             if chunk.is_static:
                 continue
             batch = chunk.to_record_batch()
             ticks = batch.column("tick").to_pylist() if "tick" in batch.column_names else [None] * batch.num_rows
-            components = [c for c in batch.column_names if ":" in c and not c.startswith("rerun.")]
+            skip = set(TIMELINES) | set(chunk.timeline_names)
+            components = [c for c in batch.column_names if c not in skip and not c.startswith("rerun.")]
             columns = {c: batch.column(c).to_pylist() for c in components}
             rows = self._data.setdefault(chunk.entity_path, [])
             for i, tick in enumerate(ticks):
-                rows.append((tick, {c: columns[c][i] for c in components}))
+                rows.append((tick, {c: columns[c][i] for c in components if columns[c][i] is not None}))
         for rows in self._data.values():
             rows.sort(key=lambda row: -1 if row[0] is None else row[0])
+        self.views = self._read_views(reader)
+
+    @staticmethod
+    def _read_views(reader) -> list[dict]:
+        """``{"kind", "origin", "name"}`` of each view of the last blueprint in the file."""
+        stores = reader.blueprints()
+        if not stores:
+            return []
+        views: dict[str, dict] = {}
+        for chunk in reader.stream(store=stores[-1]).to_chunks():
+            parts = chunk.entity_path.strip("/").split("/")
+            if len(parts) != 2 or parts[0] != "view":
+                continue
+            batch = chunk.to_record_batch()
+            view = views.setdefault(parts[1], {"kind": None, "origin": None, "name": None})
+            for key, column in (("kind", "ViewBlueprint:class_identifier"), ("origin", "ViewBlueprint:space_origin"),
+                                ("name", "ViewBlueprint:display_name")):
+                if column in batch.column_names:
+                    values = [v for v in batch.column(column).to_pylist() if v]
+                    if values:
+                        view[key] = values[-1][0]
+        return sorted(views.values(), key=lambda v: (str(v["kind"]), str(v["origin"])))
 
     @property
     def entities(self) -> list[str]:
@@ -221,6 +377,15 @@ class Session:
 
     def column(self, path: str, component: str) -> list:
         return [values.get(component) for _, values in self._data.get(path, []) if component in values]
+
+    def values(self, path: str) -> list[tuple[int, dict]]:
+        """Every row of ``path`` in tick order: ``(tick, {component: its batch, a list})``."""
+        return list(self._data.get(path, []))
+
+    def children(self, prefix: str) -> list[str]:
+        """The entity paths directly under ``prefix`` (e.g. ``"/fixes"``), sorted."""
+        prefix = prefix.rstrip("/") + "/"
+        return sorted({prefix + p[len(prefix):].split("/")[0] for p in self._data if p.startswith(prefix)})
 
 
 def read_session(path: str) -> Session:

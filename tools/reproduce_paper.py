@@ -16,7 +16,11 @@ robot-only Cramer-Rao bound (planar) at the robot's true positions, combined ove
 quadrature (RMS), which is the floor for the RMSE of an unbiased estimator of the averaged
 readings.
 
-    python tools/reproduce_paper.py [--runs N] [--seed S] [--jobs J] [--json PATH]
+    python tools/reproduce_paper.py [--runs N] [--seed S] [--jobs J] [--json PATH] [--plots DIR]
+
+``--plots DIR`` also writes the paper's two figures as PNGs (matplotlib, the ``report`` extra):
+``DIR/noise.png`` (mean error per noise level) and ``DIR/distance.png`` (mean error per distance),
+ours with the standard error of the mean and the CRLB, the paper's reported values marked beside.
 
 The row functions (:func:`noise_rows`, :func:`distance_rows`, :func:`swarm_rows`) are pure
 apart from the simulation work and importable; :func:`main` is the only place that parses
@@ -285,6 +289,92 @@ def format_report(noise: list[dict], distance: list[dict], swarm: list[dict]) ->
     return "\n".join(out)
 
 
+#: File names of the figures ``--plots DIR`` writes, and their size (inches at ``PLOT_DPI``).
+NOISE_PLOT, DISTANCE_PLOT = "noise.png", "distance.png"
+PLOT_SIZE_IN, PLOT_DPI = (7.0, 4.5), 100
+#: What the paper's text says of the distance experiment, drawn beside ours: below 1 m up to
+#: 6 m, best between 3 and 3.5 m.
+PAPER_DISTANCE_BELOW_1M_UP_TO_M = 6.0
+PAPER_DISTANCE_BEST_M = (3.0, 3.5)
+
+
+def _figure():
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=PLOT_SIZE_IN, dpi=PLOT_DPI)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots()
+
+
+def _errorbars(rows: Sequence[dict]) -> list[float]:
+    return [0.0 if row["sem_m"] is None else row["sem_m"] for row in rows]
+
+
+def plot_noise(rows: Sequence[dict], path: str | os.PathLike) -> None:
+    """The noise figure: our mean error (with its standard error) and the CRLB per noise level,
+    and the paper's figures (:data:`PAPER_NOISE_M`) marked beside them."""
+    fig, ax = _figure()
+    ok = [row for row in rows if row["mean_error_m"] is not None]
+    percent = [row["sigma"] * 100 for row in ok]
+    ax.errorbar(percent, [row["mean_error_m"] for row in ok], yerr=_errorbars(ok), fmt="o-", capsize=3,
+                label=f"ours: mean error ({ok[0]['runs'] if ok else 0} run(s) per level)")
+    bounded = [row for row in ok if row["crlb_m"] is not None]
+    ax.plot([row["sigma"] * 100 for row in bounded], [row["crlb_m"] for row in bounded], "s--", ms=4,
+            color="grey", label="CRLB (planar, RMS)")
+    paper = [row for row in rows if row["paper_m"] is not None]
+    ax.plot([row["sigma"] * 100 + 1.0 for row in paper], [row["paper_m"] for row in paper], "D", ms=8,
+            color="C3", label="paper (reported)")
+    for row in paper:
+        ax.annotate(f"~{row['paper_m']:.1f}", (row["sigma"] * 100 + 1.0, row["paper_m"]),
+                    textcoords="offset points", xytext=(6, -4), color="C3")
+    ax.set(title="Noise sweep (paper-noise)", xlabel="noise sigma (%)", ylabel="position error (m)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    fig.savefig(os.fspath(path), dpi=PLOT_DPI, format="png")
+
+
+def plot_distance(rows: Sequence[dict], path: str | os.PathLike) -> None:
+    """The distance figure: our mean error (with its standard error) and the CRLB per stop of the
+    walk, and what the paper reports (~0.1 m close, below 1 m up to 6 m, best at 3-3.5 m)."""
+    fig, ax = _figure()
+    ok = [row for row in rows if row["mean_error_m"] is not None]
+    distance = [row["distance_m"] for row in ok]
+    ax.errorbar(distance, [row["mean_error_m"] for row in ok], yerr=_errorbars(ok), fmt="o-", capsize=3,
+                label=f"ours: mean error ({ok[0]['runs'] if ok else 0} run(s))")
+    bounded = [row for row in ok if row["crlb_m"] is not None]
+    ax.plot([row["distance_m"] for row in bounded], [row["crlb_m"] for row in bounded], "s--", ms=4,
+            color="grey", label="CRLB (planar, RMS)")
+    paper = [row for row in rows if row["paper_m"] is not None]
+    ax.plot([row["distance_m"] for row in paper], [row["paper_m"] for row in paper], "D", ms=8, color="C3",
+            label="paper (reported)")
+    for row in paper:
+        ax.annotate(f"~{row['paper_m']:.1f} m", (row["distance_m"], row["paper_m"]), textcoords="offset points",
+                    xytext=(8, 4), color="C3")
+    if rows:
+        start = min(row["distance_m"] for row in rows)
+        ax.hlines(1.0, start, PAPER_DISTANCE_BELOW_1M_UP_TO_M, colors="C3", linestyles=":",
+                  label=f"paper: < 1 m up to {PAPER_DISTANCE_BELOW_1M_UP_TO_M:.0f} m")
+    ax.axvspan(*PAPER_DISTANCE_BEST_M, color="C3", alpha=0.12,
+               label=f"paper: best at {PAPER_DISTANCE_BEST_M[0]:g}-{PAPER_DISTANCE_BEST_M[1]:g} m")
+    ax.set(title="Distance (paper-distance, 10 % noise)", xlabel="distance to beacons A and B (m)",
+           ylabel="position error (m)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    fig.savefig(os.fspath(path), dpi=PLOT_DPI, format="png")
+
+
+def write_plots(noise: Sequence[dict], distance: Sequence[dict], directory: str | os.PathLike) -> list[str]:
+    """Write :data:`NOISE_PLOT` and :data:`DISTANCE_PLOT` into ``directory``; their paths."""
+    os.makedirs(directory, exist_ok=True)
+    paths = [os.path.join(directory, NOISE_PLOT), os.path.join(directory, DISTANCE_PLOT)]
+    plot_noise(noise, paths[0])
+    plot_distance(distance, paths[1])
+    return paths
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -293,9 +383,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=None, help="first seed (default: each scenario's own)")
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: CPU count)")
     parser.add_argument("--json", metavar="PATH", help="also write the rows as JSON to PATH")
+    parser.add_argument("--plots", metavar="DIR", help=f"also write {NOISE_PLOT} and {DISTANCE_PLOT} (matplotlib) into DIR")
     args = parser.parse_args(argv)
     if args.runs < 1:
         parser.error("--runs must be >= 1")
+    if args.plots:
+        try:
+            import matplotlib  # noqa: F401  (fail before the simulation, not after)
+        except ImportError:
+            parser.error("--plots needs matplotlib: pip install 'rssi-swarm[report]'")
 
     start = time.perf_counter()
     noise = noise_rows(args.runs, args.seed, jobs=args.jobs)
@@ -313,6 +409,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         with open(args.json, "w") as fh:
             json.dump(document, fh, indent=2)
             fh.write("\n")
+    if args.plots:
+        for path in write_plots(noise, distance, args.plots):
+            print(f"wrote {path}")
     return 0
 
 

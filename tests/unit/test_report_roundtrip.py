@@ -1,0 +1,98 @@
+"""services.report rebuilds the recorder's fixes exactly, failed ones and covariances too."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from services import report
+from services.recorder import Recorder, open_recording, read_session
+from swarm.evaluate import FixRecord, format_table, per_robot_table
+from swarm.messages import Inbox
+
+DT_S = 0.01
+
+
+def _fix(robot, tick, index, ok=True, covariance=None):
+    truth = (1.0 / 3.0 + tick, math.pi / 7.0, 0.0)
+    estimate = (truth[0] + 1e-9 / 3.0, truth[1] - 0.1 / 3.0, -0.2 / 7.0) if ok else None
+    return FixRecord(
+        robot=robot, tick=tick, index=index, sim_time_s=tick * DT_S, method="paper", truth=truth,
+        truth_heading_rad=math.e / 10.0, estimate=estimate, heading_rad=(0.1 / 3.0 if ok else None),
+        error_m=(float(np.linalg.norm(np.subtract(estimate, truth))) if ok else None),
+        heading_error_rad=(-1.0 / 9.0 if ok else None), reason=(None if ok else "collinear beacons"),
+        covariance=covariance,
+    )
+
+
+@pytest.fixture
+def recorded(tmp_path):
+    path = tmp_path / "unit.rrd"
+    rec = open_recording("unit-run", str(path))
+    recorder = Recorder(rec, DT_S)
+    ids, roles = ("A", "B", "C", "r1", "r2"), ("beacon-A", "beacon-B", "beacon-C", "agent", "agent")
+    poses = np.array([[0, 0, 0, 0], [4.1 / 3.0, 0, 0, 0], [2, 3.3, 0.1, 0], [1, 1, 0, 0], [2, 2, 0, 0]], dtype=float)
+    recorder.truth(0, ids, roles, poses)
+    recorder.rx("r1", Inbox(tick=1, channel=2, sender=("B",), role=("B",), readings=np.array([[0.5, 0.7, np.nan]])))
+    recorder.rx("r2", Inbox(tick=1, channel=2, sender=("B",), role=("B",), readings=np.array([[0.5, 0.7, 0.9]])))
+    assert recorder.wants_rx("swarm/unit-run/rx/r1") and not recorder.wants_rx("swarm/unit-run/rx/xr1")
+    covariance = tuple(tuple(float(i * 4 + j) / 7.0 for j in range(4)) for i in range(4))
+    fixes = [
+        _fix("r1", 10, 0, ok=False),  # a failed fix first: its None fields are not typed yet
+        _fix("r1", 20, 1, covariance=covariance),
+        _fix("r2", 20, 0),
+        _fix("r1", 30, 2, ok=False),  # None after typed values: an empty value
+        _fix("r1", 40, 3),  # no covariance after one with
+    ]
+    for record in fixes:
+        recorder.fix(record)
+    rec.flush()
+    rec.disconnect()
+    return path, fixes
+
+
+def test_fixes_come_back_exactly(recorded):
+    path, fixes = recorded
+    session = read_session(str(path))
+    back = report.load_fixes(session)
+    assert [r.to_dict() for r in back] == [r.to_dict() for r in sorted(fixes, key=lambda r: (r.tick, r.robot))]
+
+
+def test_beacons_are_exact_and_the_blueprint_names_the_first_agent(recorded):
+    path, _ = recorded
+    session = read_session(str(path))
+    beacons = report.load_beacons(session)
+    assert sorted(beacons) == ["A", "B", "C"]
+    assert beacons["B"][0][1].tolist() == [4.1 / 3.0, 0.0, 0.0]  # float64, not the float32 point
+    assert len(session.blueprints) == 1
+    views = {(v["kind"], v["origin"]) for v in session.views}
+    assert views == {("3D", "/world"), ("TimeSeries", "/metrics/error"), ("TimeSeries", "/metrics/rssi/r1"),
+                     ("TextLog", "/events"), ("Dataframe", "/fixes")}
+    assert session.children("/metrics/rssi") == ["/metrics/rssi/r1"]  # the first agent only
+    assert session.ticks("/metrics/rssi/r1/ch2") == [0]  # heard during the tick before the inbox's
+    assert session.column("/metrics/rssi/r1/ch2", "Scalars:scalars") == [[pytest.approx(0.6, abs=1e-12)]]
+
+
+def test_report_prints_the_table_and_writes_json_and_png(recorded, tmp_path, capsys):
+    path, fixes = recorded
+    assert report.report(path, tmp_path / "r.json", tmp_path / "r.png") == 0
+    out = capsys.readouterr().out
+    assert out.startswith(format_table(per_robot_table(fixes)) + "\n")
+    assert "5 fixes (2 failed)" in out
+    document = json.loads((tmp_path / "r.json").read_text())
+    assert document["run_id"] == "unit-run"
+    assert document["fixes"] == json.loads(json.dumps([f.to_dict() for f in sorted(fixes, key=lambda r: (r.tick, r.robot))]))
+    head = (tmp_path / "r.png").read_bytes()[:24]
+    assert head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR"
+    assert (int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")) == report.PNG_SIZE_PX
+
+
+def test_report_refuses_what_is_not_a_recording(tmp_path):
+    with pytest.raises(report.ReportError, match="no such file"):
+        report.report(tmp_path / "missing.rrd")
+    (tmp_path / "bad.rrd").write_bytes(b"not a recording")
+    with pytest.raises(report.ReportError, match="cannot read"):
+        report.report(tmp_path / "bad.rrd")
