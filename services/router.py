@@ -3,15 +3,16 @@ zenohd exists on PyPI). Stops cleanly on SIGINT/SIGTERM."""
 
 from __future__ import annotations
 
-from swarm.bus import run_router
+from swarm.bus import BusConfig, run_router
 from swarm.process import Mailbox, setup_logging, stop_on_signals
 
 
-def serve_router(listen: tuple[str, ...], lease_ms: int | None = None) -> int:
+def serve_router(config: BusConfig) -> int:
     """Route until a signal arrives; returns the exit code."""
     log = setup_logging("router")
     mailbox = Mailbox()
     stop_on_signals(mailbox)
-    log.info("listening on %s", ", ".join(listen))
-    run_router(listen, stop=lambda timeout: mailbox.take(timeout) is not None, lease_ms=lease_ms)
+    secured = " with authentication and access control" if config.access_control else ""
+    log.info("listening on %s%s", ", ".join(config.listen), secured)
+    run_router(config, stop=lambda timeout: mailbox.take(timeout) is not None)
     return 0

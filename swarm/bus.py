@@ -33,6 +33,12 @@ class BusConfig:
         How long opening waits for the router before it fails.
     lease_ms : int or None
         Liveliness lease of this session: how soon others notice it hung (not exited).
+    user, password : str or None
+        Zenoh user/password authentication of this session.
+    auth_dictionary : str or None
+        A router's ``user:password`` file: sessions without a matching pair are refused.
+    access_control : str or None
+        A router's ``access_control`` configuration, as JSON (see :mod:`swarm.security`).
     """
 
     connect: tuple[str, ...] = (DEFAULT_ENDPOINT,)
@@ -40,6 +46,10 @@ class BusConfig:
     mode: str = "client"
     connect_timeout_ms: int = 10_000
     lease_ms: int | None = None
+    user: str | None = None
+    password: str | None = None
+    auth_dictionary: str | None = None
+    access_control: str | None = None
     extra: tuple[tuple[str, str], ...] = field(default=())
 
     def zenoh_config(self) -> zenoh.Config:
@@ -56,6 +66,13 @@ class BusConfig:
         if self.lease_ms is not None:
             config.insert_json5("transport/link/tx/lease", str(self.lease_ms))
             config.insert_json5("transport/link/tx/keep_alive", "4")
+        if self.user is not None:
+            config.insert_json5("transport/auth/usrpwd/user", json.dumps(self.user))
+            config.insert_json5("transport/auth/usrpwd/password", json.dumps(self.password or ""))
+        if self.auth_dictionary is not None:
+            config.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(self.auth_dictionary))
+        if self.access_control is not None:
+            config.insert_json5("access_control", self.access_control)
         for key, value in self.extra:
             config.insert_json5(key, value)
         return config
@@ -161,9 +178,8 @@ def intersects(a: str, b: str) -> bool:
     return zenoh.KeyExpr(a).intersects(zenoh.KeyExpr(b))
 
 
-def run_router(listen: tuple[str, ...], stop: Callable[[float], bool], lease_ms: int | None = None) -> None:
-    """Run a Zenoh router listening on ``listen`` until ``stop(timeout)`` returns True."""
-    config = BusConfig(connect=(), listen=listen, mode="router", lease_ms=lease_ms)
+def run_router(config: BusConfig, stop: Callable[[float], bool]) -> None:
+    """Run a Zenoh router (``config.mode == "router"``) until ``stop(timeout)`` returns True."""
     session = zenoh.open(config.zenoh_config())
     try:
         while not stop(0.5):

@@ -14,9 +14,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from .bus import DEFAULT_ENDPOINT, BusConfig
 from .config import ScenarioError, load_scenario
+from .security import read_credentials
 
 EXIT_USAGE = 2
 
@@ -35,6 +37,22 @@ def _bus_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
                    help=f"router endpoint to connect to (default {DEFAULT_ENDPOINT})")
     p.add_argument("--lease-ms", type=int, default=None, help="liveliness lease of this process's session")
+    p.add_argument("--credentials", default=None, metavar="PATH", help="JSON file with this process's user and password")
+
+
+def _router_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--auth-dictionary", default=None, metavar="PATH", help="user:password file; others are refused")
+    p.add_argument("--acl", default=None, metavar="PATH", help="access_control configuration (JSON) to enforce")
+
+
+def _router_config(args, listen: tuple[str, ...]) -> BusConfig:
+    acl = None if args.acl is None else Path(args.acl).read_text()
+    user = password = None
+    if getattr(args, "credentials", None):
+        creds = read_credentials(args.credentials)
+        user, password = creds.user, creds.password
+    return BusConfig(connect=(), listen=listen, mode="router", lease_ms=args.lease_ms,
+                     auth_dictionary=args.auth_dictionary, access_control=acl, user=user, password=password)
 
 
 def _split_connect(args) -> tuple[tuple[str, ...], list[str]]:
@@ -46,7 +64,11 @@ def _split_connect(args) -> tuple[tuple[str, ...], list[str]]:
 
 
 def _bus_config(args) -> BusConfig:
-    return BusConfig(connect=_split_connect(args)[0], lease_ms=args.lease_ms)
+    user = password = None
+    if args.credentials:
+        creds = read_credentials(args.credentials)
+        user, password = creds.user, creds.password
+    return BusConfig(connect=_split_connect(args)[0], lease_ms=args.lease_ms, user=user, password=password)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -69,6 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("router", help="run the Zenoh router")
     p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT", help=f"default {DEFAULT_ENDPOINT}")
     p.add_argument("--lease-ms", type=int, default=None)
+    _router_args(p)
 
     p = sub.add_parser("medium", help="run the radio-medium service")
     _bus_args(p)
@@ -76,6 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wait-for", default="", help="comma-separated services to wait for before tick 0")
     p.add_argument("--listen", default=None, metavar="ENDPOINT",
                    help="host the router in the medium's own session, listening here (instead of --connect)")
+    _router_args(p)
     p.add_argument("--realtime", type=float, default=None, metavar="FACTOR")
     p.add_argument("--start-timeout", type=float, default=60.0, help="seconds to wait for every member")
 
@@ -109,14 +133,14 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "router":
             from services.router import serve_router
 
-            return serve_router(tuple(args.listen or (DEFAULT_ENDPOINT,)), args.lease_ms)
+            return serve_router(_router_config(args, tuple(args.listen or (DEFAULT_ENDPOINT,))))
         if args.command == "medium":
             from services.medium import run_medium
 
             scenario = load_scenario(args.scenario, args.overrides)
             wait_for = tuple(s for s in args.wait_for.split(",") if s)
             if args.listen:
-                bus_config = BusConfig(connect=(), listen=(args.listen,), mode="router", lease_ms=args.lease_ms)
+                bus_config = _router_config(args, (args.listen,))
             else:
                 bus_config = _bus_config(args)
             return run_medium(scenario, args.run, bus_config, wait_for, args.realtime, args.start_timeout)

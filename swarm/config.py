@@ -117,6 +117,15 @@ class AgentConfig:
 
 
 @dataclass(frozen=True)
+class SecurityConfig:
+    """``enabled``: every process authenticates with its own random password and the router
+    enforces an access-control list generated from the scenario (:mod:`swarm.security`): a robot
+    may publish only as itself and can never publish truth."""
+
+    enabled: bool = False
+
+
+@dataclass(frozen=True)
 class ChatterConfig:
     """Cross-talk: each agent sends ``rate_hz`` packets per second on a random channel of
     ``channels`` (empty: all) in a random slot, as robots talking to each other would."""
@@ -184,6 +193,7 @@ class Scenario:
     layouts: dict[str, LayoutConfig] = field(default_factory=dict)
     faults: tuple[FaultConfig, ...] = ()
     lease_ms: int = 3000
+    security: SecurityConfig = field(default_factory=SecurityConfig)
     source: str = field(default="<memory>", compare=False)
 
     def robot(self, robot_id: str) -> RobotConfig:

@@ -33,6 +33,7 @@ from .config import Scenario, load_scenario
 from .evaluate import FixRecord, FixScorer, format_table, per_robot_table
 from .keys import Keys, KeyExprError
 from .process import Mailbox
+from .security import read_credentials, write_run_security
 
 #: Grace periods of the shutdown sequence, seconds.
 EXIT_GRACE_S = 2.0
@@ -170,18 +171,33 @@ class Launcher:
         port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{port}"
         lease = ["--lease-ms", str(self.scenario.lease_ms)]
+        robot_ids = [r.id for r in self.scenario.robots]
+        creds: dict[str, list[str]] = {}
+        router_security: list[str] = []
+        launcher_user = launcher_password = None
+        if self.scenario.security.enabled:
+            files, dictionary, acl = write_run_security(self.log_dir / "security", self.keys, robot_ids)
+            creds = {name: ["--credentials", str(path)] for name, path in files.items()}
+            router_security = ["--auth-dictionary", str(dictionary), "--acl", str(acl)]
+            mine = read_credentials(files["launcher"])
+            launcher_user, launcher_password = mine.user, mine.password
         common = ["--run", self.run_id, "--connect", self.endpoint, *lease]
-        medium = ["medium", "--run", self.run_id, *lease, *self._scenario_args(), "--wait-for", "recorder,launcher"]
-        medium += ["--listen", self.endpoint] if self.transport == "embedded" else ["--connect", self.endpoint]
+        medium = ["medium", "--run", self.run_id, *lease, *creds.get("medium", []), *self._scenario_args(),
+                  "--wait-for", "recorder,launcher"]
+        if self.transport == "embedded":
+            medium += ["--listen", self.endpoint, *router_security]
+        else:
+            medium += ["--connect", self.endpoint]
         if self.realtime:
             medium += ["--realtime", repr(self.realtime)]
         if self.transport == "router":
-            self._spawn("router", "router", ["router", "--listen", self.endpoint, *lease])
+            self._spawn("router", "router", ["router", "--listen", self.endpoint, *lease, *router_security])
         else:
             self._spawn("medium", "medium", medium)
         if announce:
             announce()
-        self.bus = Bus(BusConfig(connect=(self.endpoint,), connect_timeout_ms=int(timeout_s * 1000)))
+        self.bus = Bus(BusConfig(connect=(self.endpoint,), connect_timeout_ms=int(timeout_s * 1000),
+                                 user=launcher_user, password=launcher_password))
         post = self.mailbox.post
         self.bus.subscribe(self.keys.truth, lambda _k, p: post("truth", p))
         self.bus.subscribe(self.keys.pose("*"), lambda _k, p: post("pose", p))
@@ -189,14 +205,15 @@ class Launcher:
         self.bus.subscribe(self.keys.event("*"), lambda _k, p: post("event", p))
         self.bus.watch_liveliness(self.keys.alive("*", "*"), lambda k, alive: post("alive", k, alive))
         self.bus.declare_token(self.keys.alive("service", "launcher"))
-        recorder = ["recorder", *common, "--output", str(self.record), "--dt-s", repr(self.scenario.dt_s)]
+        recorder = ["recorder", *common, *creds.get("recorder", []), "--output", str(self.record),
+                    "--dt-s", repr(self.scenario.dt_s)]
         if self.viewer_url:
             recorder += ["--connect-viewer", self.viewer_url]
         self._spawn("recorder", "recorder", recorder)
         if self.transport == "router":
             self._spawn("medium", "medium", medium)
         for robot in self.scenario.robots:
-            self._spawn(robot.id, "robot", ["robot", *common, "--id", robot.id])
+            self._spawn(robot.id, "robot", ["robot", *common, *creds.get(robot.id, []), "--id", robot.id])
         wanted = {"service/medium", "service/recorder"} | {f"robot/{r.id}" for r in self.scenario.robots}
         deadline = time.monotonic() + timeout_s
         while not wanted <= self.alive:

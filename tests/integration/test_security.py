@@ -1,0 +1,65 @@
+"""Authentication and the generated ACL on a real run: robots can only speak as themselves."""
+
+import json
+import time
+
+import pytest
+
+from swarm import codec
+from swarm.bus import Bus, BusConfig, BusError
+from swarm.config import load_scenario
+from swarm.keys import Keys
+from swarm.messages import Burst, Report
+from swarm.security import read_credentials
+from swarm.sim import run_batch
+
+pytestmark = pytest.mark.integration
+
+SECURE = ["agent.fixes=3", "security.enabled=true"]
+SPOOF_TICK = 10**9  # a tick no real message carries
+
+
+def test_a_robot_with_valid_credentials_cannot_pose_as_a_beacon_and_a_wrong_password_is_refused(swarm_launch):
+    run = swarm_launch(overrides=SECURE)
+    keys = Keys(run.run_id)
+    folder = run.launcher.log_dir / "security"
+    r2 = read_credentials(folder / "r2.credentials.json")
+    service = read_credentials(folder / "launcher.credentials.json")
+
+    heard = []
+    with Bus(BusConfig(connect=(run.endpoint,), user=service.user, password=service.password)) as watcher:
+        watcher.subscribe(keys.everything, lambda key, payload: heard.append((key, payload)))
+        with Bus(BusConfig(connect=(run.endpoint,), user=r2.user, password=r2.password)) as spoofer:
+            spoofer.put(keys.tx(1, "A"), codec.encode_burst("A", SPOOF_TICK, 0, Burst(1, (0,), "beacon", "A")))
+            spoofer.put(keys.report("A"), codec.encode_report(Report("A", SPOOF_TICK)))
+            spoofer.put(keys.truth, codec.encode_truth(SPOOF_TICK, ["A"], ["beacon-A"], [[9.0, 9.0, 0.0, 0.0]]))
+            spoofer.put(keys.pose("r1"), b"not even msgpack")
+            # Positive control: on its own key the same session does get through, and is counted.
+            spoofer.put(keys.report("r2"), b"\xc1 malformed")
+            assert run.wait_finished(timeout_s=120)
+        with pytest.raises(BusError):
+            Bus(BusConfig(connect=(run.endpoint,), user=r2.user, password="wrong", connect_timeout_ms=1500))
+    assert run.stop() == 0
+
+    # The watcher heard the control message, sent after the spoofs on the same session, so it
+    # would have heard the spoofs had the router let them through.
+    assert (keys.report("r2"), b"\xc1 malformed") in heard
+    def tick_of(key, payload):
+        kind = keys.parse(key)[0]
+        decode = {"tx": lambda p: codec.decode_burst(p)[1], "report": lambda p: codec.decode_report(p)[0].tick,
+                  "truth": lambda p: codec.decode_truth(p)[0]}.get(kind)
+        try:
+            return decode(payload) if decode else None
+        except codec.CodecError:
+            return None
+
+    assert not [key for key, payload in heard if tick_of(key, payload) == SPOOF_TICK]
+    assert not [key for key, payload in heard if payload == b"not even msgpack"]
+    summary = run.summary
+    assert summary["rejections"].get("malformed", 0) >= 1  # the control message reached the medium
+    assert "mismatch" not in summary["rejections"] and "unknown-robot" not in summary["rejections"]
+    batch = run_batch(load_scenario(overrides=SECURE))
+    assert sorted(f["estimate"] for f in summary["fixes"]) == sorted(f.to_dict()["estimate"] for f in batch.fixes)
+    # Key material stays in the run's private folder, readable by its owner only.
+    for path in folder.iterdir():
+        assert path.stat().st_mode & 0o077 == 0
