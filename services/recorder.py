@@ -55,6 +55,8 @@ EXIT_OK, EXIT_BUS = 0, 6
 ARROW_M = 0.3
 #: Keep every this many ticks of a robot's path in its trail.
 TRAIL_EVERY = 5
+#: True poses are buffered and sent as columns every this many ticks (and at the end).
+TRUTH_BATCH_TICKS = 50
 #: On shutdown, wait at most this long for fixes the medium counted but that have not arrived
 #: (the launcher's grace for the recorder is longer).
 DRAIN_TIMEOUT_S = 2.0
@@ -142,6 +144,9 @@ class Recorder:
         self.finished = False
         self.blueprint_sent = False
         self._series: set[str] = set()
+        self._truth_ticks: dict[str, list[int]] = {}
+        self._truth_poses: dict[str, list[np.ndarray]] = {}
+        self._truth_flushed = -TRUTH_BATCH_TICKS
 
     def at(self, tick: int) -> None:
         self.rec.set_time("tick", sequence=tick)
@@ -170,13 +175,33 @@ class Recorder:
                         rr.AnyValues(position=np.asarray(pose[:3], dtype=np.float64), role=role),
                     )
                 continue
-            base = f"/world/robots/{rid}"
-            self.rec.log(f"{base}/truth", rr.Points3D([pose[:3]], radii=[0.1]))
-            self.rec.log(f"{base}/truth/heading", rr.Arrows3D(origins=[pose[:3]], vectors=[heading_vector(pose[3])]))
+            self._truth_ticks.setdefault(rid, []).append(tick)
+            self._truth_poses.setdefault(rid, []).append(pose)
             if tick % TRAIL_EVERY == 0:
                 self.trails.setdefault(rid, []).append([float(v) for v in pose[:3]])
+        if tick - self._truth_flushed >= TRUTH_BATCH_TICKS:
+            self.flush_truth()
         for record in self.scorer.add_truth(tick, ids, poses):
             self.fix(record)
+
+    def flush_truth(self) -> None:
+        """Send the buffered true poses as columns: one call per robot per batch of ticks, not
+        two log calls per robot per tick (which is what limits the recorder at 64 robots)."""
+        for rid, ticks in self._truth_ticks.items():
+            if not ticks:
+                continue
+            poses = np.array(self._truth_poses[rid], dtype=float)
+            indexes = [rr.TimeColumn("tick", sequence=ticks),
+                       rr.TimeColumn("sim_time", duration=np.asarray(ticks, dtype=float) * self.dt_s)]
+            base = f"/world/robots/{rid}"
+            self.rec.send_columns(f"{base}/truth", indexes=indexes,
+                                  columns=rr.Points3D.columns(positions=poses[:, :3], radii=[0.1] * len(ticks)))
+            vectors = ARROW_M * np.stack([np.cos(poses[:, 3]), np.sin(poses[:, 3]), np.zeros(len(ticks))], axis=1)
+            self.rec.send_columns(f"{base}/truth/heading", indexes=indexes,
+                                  columns=rr.Arrows3D.columns(origins=poses[:, :3], vectors=vectors))
+            self._truth_flushed = max(self._truth_flushed, ticks[-1])
+            ticks.clear()
+            self._truth_poses[rid].clear()
 
     def pose(self, report) -> None:
         for record in self.scorer.add_pose(report):
@@ -186,12 +211,6 @@ class Recorder:
         if path not in self._series:
             self._series.add(path)
             self.rec.log(path, style, static=True)
-
-    def wants_rx(self, key: str) -> bool:
-        """Whether the inbox on ``key`` (``.../rx/<robot>``) is the RSSI robot's (cheap: it runs
-        in the bus's callback thread for every robot's inbox)."""
-        robot = self.rssi_robot
-        return robot is None or key.endswith("/" + robot)
 
     def rx(self, robot: str, inbox: Inbox) -> None:
         """Log the mean RSSI the RSSI robot heard during the tick before ``inbox.tick``, on the
@@ -273,11 +292,11 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
             bus.subscribe(keys.event("*"), lambda _k, p: post("event", p))
             bus.subscribe(keys.status, lambda _k, p: post("status", p))
             bus.subscribe(keys.control, lambda _k, p: post("control", p))
-            bus.subscribe(keys.rx("*"), lambda k, p: recorder.wants_rx(k) and post("rx", p, k))
             bus.serve(keys.introspect("recorder"), lambda _k: codec.encode_names("introspect", bus.subscriptions))
             bus.declare_token(keys.alive("service", "recorder"))
             log.info("recording to %s", output)
             stop_at = None
+            listening_to_rx = None
             while stop_at is None or (time.monotonic() < stop_at and not recorder.complete()):
                 item = mailbox.take(0.2)
                 if item is None:
@@ -290,6 +309,10 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
                 try:
                     if kind == "truth":
                         recorder.truth(*codec.decode_truth(payload))
+                        if recorder.rssi_robot and not listening_to_rx:
+                            # Only the RSSI robot's inbox, chosen with the first truth.
+                            listening_to_rx = keys.rx(recorder.rssi_robot)
+                            bus.subscribe(listening_to_rx, lambda k, p: post("rx", p, k))
                     elif kind == "pose":
                         recorder.pose(codec.decode_pose(payload))
                     elif kind == "event":
@@ -309,6 +332,7 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
                         counts["rejected"] += 1
     finally:
         recorder.send_blueprint(None)  # a run that never ticked still opens laid out
+        recorder.flush_truth()
         rec.flush()
         rec.disconnect()
     log.info("wrote %s (%d fixes)", output, len(recorder.scorer.records))

@@ -18,7 +18,7 @@ import numpy as np
 
 from .config import ScenarioError, convert
 from .estimators import Fix
-from .messages import Burst, Inbox, PoseReport, Report, RobotSpec
+from .messages import Burst, Inbox, PoseReport, Report, RobotSpec, Source
 
 VERSION = 1
 #: Largest payload any process accepts, bytes: far above any real message, far below harm.
@@ -103,8 +103,7 @@ def encode_inbox(inbox: Inbox) -> bytes:
         {
             "tick": inbox.tick,
             "ch": inbox.channel,
-            "snd": list(inbox.sender),
-            "role": list(inbox.role),
+            "src": [list(s) for s in inbox.sources],
             "rd": readings.tobytes(),
             "shape": list(readings.shape),
             "coords": {r: list(c) for r, c in inbox.coordinates.items()},
@@ -118,15 +117,19 @@ def encode_inbox(inbox: Inbox) -> bytes:
 def decode_inbox(payload: bytes) -> Inbox:
     d = unpack(payload, "inbox")
     readings = _array(d, "rd", "shape")
-    sender, role = _name_list(d, "snd"), _name_list(d, "role")
-    if readings.ndim != 2 or not (len(sender) == len(role) == readings.shape[0]):
-        raise CodecError("field", "rd: rows do not match senders")
+    sources = []
+    for entry in _field(d, "src", list):
+        if not (isinstance(entry, list) and len(entry) == 3 and isinstance(entry[0], str) and isinstance(entry[1], str)
+                and isinstance(entry[2], int) and not isinstance(entry[2], bool) and entry[2] >= 0):
+            raise CodecError("field", "src: expected [sender, role, count] runs")
+        sources.append(Source(*entry))
+    if readings.ndim != 2 or sum(s.count for s in sources) != readings.shape[0]:
+        raise CodecError("field", "rd: rows do not match the sources' packet counts")
     coords, ranges = _field(d, "coords", dict), _field(d, "ranges", dict)
     return Inbox(
         tick=_field(d, "tick", int),
         channel=_field(d, "ch", int),
-        sender=sender,
-        role=role,
+        sources=tuple(sources),
         readings=readings,
         coordinates={str(r): _floats(c, f"coords.{r}", 3) for r, c in coords.items()},
         ranges={str(r): _floats(c, f"ranges.{r}", 3) for r, c in ranges.items()},

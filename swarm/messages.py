@@ -10,6 +10,7 @@ pose, no other robot's position.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -55,21 +56,30 @@ class Report:
     done: bool = False
 
 
+class Source(NamedTuple):
+    """A run of consecutive packets in an Inbox from one burst: who sent them, its beacon role
+    (``""`` for chatter) and how many packets."""
+
+    sender: str
+    role: str
+    count: int
+
+
 @dataclass(frozen=True)
 class Inbox:
     """What a robot's radio and odometry gave it for the tick before ``tick``.
 
-    Packet ``i`` came from ``sender[i]`` (``role[i]`` is its beacon role or ``""``) and read
-    ``readings[i, j]`` at receiver ``j`` of the robot's layout; ``coordinates`` and ``ranges`` hold
-    what beacons announced in those packets, per role. ``odometry`` is the noisy
+    ``readings[i, j]`` is packet ``i``'s reading at receiver ``j`` of the robot's layout; the
+    packets come in runs, one per burst heard, described by ``sources`` in order (a run is the
+    unit of the hot path: robots look at runs, never at single packets). ``coordinates`` and
+    ``ranges`` hold what beacons announced in those packets, per role. ``odometry`` is the noisy
     ``(distance m, heading change rad)`` the robot's wheels measured. ``lost`` names the robots
     that left the swarm since the last inbox (the network tells everyone at the same tick).
     """
 
     tick: int
     channel: int = RADIO_OFF
-    sender: tuple[str, ...] = ()
-    role: tuple[str, ...] = ()
+    sources: tuple[Source, ...] = ()
     readings: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     coordinates: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     ranges: dict[str, tuple[float, float, float]] = field(default_factory=dict)

@@ -65,6 +65,17 @@ class Step:
     events: tuple[tuple[str, str], ...] = ()
 
 
+def runs_of(inbox: Inbox, role: str) -> list[np.ndarray]:
+    """The reading blocks ``(packets, receivers)`` of every run of beacon ``role`` in ``inbox``."""
+    readings = np.asarray(inbox.readings, dtype=float)
+    blocks, start = [], 0
+    for source in inbox.sources:
+        if source.role == role and source.count:
+            blocks.append(readings[start : start + source.count].reshape(source.count, -1))
+        start += source.count
+    return blocks
+
+
 def packets_in_tick(rate_hz: float, dt_s: float, tick: int) -> int:
     """Packets sent in tick ``tick`` at ``rate_hz``: ``floor((k+1) r dt) - floor(k r dt)``."""
     per_tick = rate_hz * dt_s
@@ -121,12 +132,12 @@ class BeaconProgram:
 
     def _measure(self, inbox: Inbox) -> int:
         role = self.others[self.target]
-        if inbox.channel == self.spec.beacon_channels[role] and inbox.role:
-            mine = np.array([r == role for r in inbox.role])
-            values = np.asarray(inbox.readings, dtype=float)[mine, self._centre] if mine.any() else np.zeros(0)
-            values = values[np.isfinite(values)]
-            self._sums[role][0] += float(values.sum())
-            self._sums[role][1] += len(values)
+        if inbox.channel == self.spec.beacon_channels[role]:
+            for block in runs_of(inbox, role):
+                values = block[:, self._centre] if block.shape[1] > self._centre else np.zeros(0)
+                values = values[np.isfinite(values)]
+                self._sums[role][0] += float(values.sum())
+                self._sums[role][1] += len(values)
         if self._sums[role][1] >= self.spec.beacons.survey_packets:
             self.target += 1
             if self.target == len(self.others):
@@ -290,22 +301,19 @@ class AgentProgram:
 
     def _collect(self, inbox: Inbox) -> None:
         role = BEACON_ROLES[self.state.target]
-        if inbox.channel != self.spec.beacon_channels[role] or not inbox.role:
+        if inbox.channel != self.spec.beacon_channels[role]:
             return
         if self._needs_coordinates and role not in inbox.coordinates:
             return  # the beacons are still surveying: these packets cannot be used yet
-        mine = np.array([r == role for r in inbox.role])
-        if not mine.any():
-            return
-        block = np.asarray(inbox.readings, dtype=float)[mine]
-        if block.ndim != 2 or block.shape[1] != self.layout.size:
-            self.state.rejected_readings += int(mine.sum())
-            return
-        finite = np.isfinite(block)
         acc = self.state.accumulators[role]
-        acc.total += np.where(finite, block, 0.0).sum(axis=0)
-        acc.count += finite.sum(axis=0)
-        self.state.rejected_readings += int((~finite).sum())
+        for block in runs_of(inbox, role):
+            if block.shape[1] != self.layout.size:
+                self.state.rejected_readings += len(block)
+                continue
+            finite = np.isfinite(block)
+            acc.total += np.where(finite, block, 0.0).sum(axis=0)
+            acc.count += finite.sum(axis=0)
+            self.state.rejected_readings += int((~finite).sum())
         if role in inbox.coordinates:
             acc.coordinates = inbox.coordinates[role]
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from .config import BEACON_ROLE_NAMES, Scenario, channel_rules, signal_model
 from .geometry import Frame, beacon_frame, receiver_positions
-from .messages import Burst, Inbox, Report
+from .messages import Burst, Inbox, Report, Source
 from .radio import Receivers, Transmissions, receive
 from .rng import Stream, name_key
 
@@ -80,7 +80,7 @@ class World:
         channel = np.full(len(self.ids), -1, dtype=np.int64)
         for i in order:
             channel[i] = reports[self.ids[i]].channel
-        tx, bursts = self._transmissions(order, reports)
+        tx, bursts, burst_of_packet = self._transmissions(order, reports)
         rx = self._receivers(channel)
         deliveries = receive(self.model, self.rules, tx, rx, tick, self._rssi, self._loss)
 
@@ -89,20 +89,29 @@ class World:
         bounds = np.searchsorted(deliveries.robot, np.arange(len(self.ids) + 1))
         odometry = self._move(order, reports)
         lost, self._lost = tuple(self._lost), []
+        # Runs of packets from one burst at one robot, for all robots at once: per-burst, not
+        # per-packet, work from here on.
+        burst_of_pair = burst_of_packet[deliveries.packet]
+        new_run = np.ones(len(burst_of_pair), dtype=bool)
+        new_run[1:] = (deliveries.robot[1:] != deliveries.robot[:-1]) | (burst_of_pair[1:] != burst_of_pair[:-1])
+        run_start = np.flatnonzero(new_run)
+        run_count = np.diff(np.append(run_start, len(burst_of_pair))).tolist()
+        run_bounds = np.searchsorted(deliveries.robot[run_start], np.arange(len(self.ids) + 1)).tolist()
+        run_burst = burst_of_pair[run_start].tolist()
         for i in order:
             lo, hi = bounds[i], bounds[i + 1]
             packets = deliveries.packet[lo:hi]
             m = self.layouts[i].size
             readings = deliveries.readings[deliveries.offset[lo] : deliveries.offset[hi]].reshape(len(packets), m)
-            senders = tuple(self.ids[tx.sender[p]] for p in packets)
-            roles = tuple(bursts[p].role for p in packets)
-            coords = {bursts[p].role: bursts[p].coordinates for p in packets if bursts[p].coordinates is not None}
-            ranges = {bursts[p].role: bursts[p].ranges for p in packets if bursts[p].ranges is not None}
+            r0, r1 = run_bounds[i], run_bounds[i + 1]
+            heard = [bursts[b] for b in run_burst[r0:r1]]
+            sources = tuple(Source(who, burst.role, n) for (who, burst), n in zip(heard, run_count[r0:r1]))
+            coords = {burst.role: burst.coordinates for _, burst in heard if burst.coordinates is not None}
+            ranges = {burst.role: burst.ranges for _, burst in heard if burst.ranges is not None}
             inboxes[self.ids[i]] = Inbox(
                 tick=tick + 1,
                 channel=int(channel[i]),
-                sender=senders,
-                role=roles,
+                sources=sources,
                 readings=readings,
                 coordinates=coords,
                 ranges=ranges,
@@ -112,8 +121,12 @@ class World:
         self.tick = tick + 1
         return inboxes
 
-    def _transmissions(self, order: list[int], reports: Mapping[str, Report]) -> tuple[Transmissions, list[Burst]]:
-        sender, slot, ch, power, owner_burst = [], [], [], [], []
+    def _transmissions(
+        self, order: list[int], reports: Mapping[str, Report]
+    ) -> tuple[Transmissions, list[tuple[str, Burst]], np.ndarray]:
+        """Every packet on air, the bursts ``(sender id, burst)`` they belong to, and the burst
+        index of each packet."""
+        sender, slot, ch, power, burst_of_packet, bursts = [], [], [], [], [], []
         for i in order:
             for burst in reports[self.ids[i]].bursts:
                 n = len(burst.slots)
@@ -121,7 +134,8 @@ class World:
                 slot.extend(burst.slots)
                 ch.extend([burst.channel] * n)
                 power.extend([self._tx_power.get(burst.kind, 1.0)] * n)
-                owner_burst.extend([burst] * n)
+                burst_of_packet.extend([len(bursts)] * n)
+                bursts.append((self.ids[i], burst))
         sender_arr = np.array(sender, dtype=np.int64)
         tx = Transmissions(
             position=self.poses[sender_arr, :3] if len(sender) else np.zeros((0, 3)),
@@ -131,7 +145,7 @@ class World:
             sender=sender_arr,
             sender_key=self.keys[sender_arr] if len(sender) else np.zeros(0, dtype=np.uint64),
         )
-        return tx, owner_burst
+        return tx, bursts, np.array(burst_of_packet, dtype=np.int64)
 
     def _receivers(self, channel: np.ndarray) -> Receivers:
         return Receivers(

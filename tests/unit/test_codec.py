@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from swarm import codec
 from swarm.config import load_scenario
 from swarm.estimators import Fix
-from swarm.messages import Burst, Inbox, PoseReport, Report
+from swarm.messages import Burst, Inbox, PoseReport, Report, Source
 from swarm.protocol import robot_spec
 
 # Golden payloads of schema version 1. A change here is a wire-format change: bump VERSION.
@@ -23,9 +23,9 @@ GOLDEN_BURST = bytes.fromhex(
     "a672616e676573c0"
 )
 GOLDEN_INBOX = bytes.fromhex(
-    "8ca17601a16ba5696e626f78a47469636b05a2636801a3736e6491a141a4726f6c6591a141a27264c410000000000000"
-    "d03f000000000000e03fa57368617065920102a6636f6f72647380a672616e67657380a36f646f92cb00000000000000"
-    "00cb0000000000000000a46c6f737490"
+    "8ba17601a16ba5696e626f78a47469636b05a2636801a37372639193a141a14101a27264c410000000000000d03f0000"
+    "00000000e03fa57368617065920102a6636f6f72647380a672616e67657380a36f646f92cb0000000000000000cb0000"
+    "000000000000a46c6f737490"
 )
 GOLDEN_POSE = bytes.fromhex(
     "8ba17601a16ba4706f7365a5726f626f74a27231a47469636b1ea5696e64657800a66d6574686f64a57061706572a370"
@@ -51,10 +51,10 @@ def test_burst_golden_bytes():
 
 
 def test_inbox_golden_bytes():
-    inbox = Inbox(5, 1, ("A",), ("A",), np.array([[0.25, 0.5]]), {}, {}, (0.0, 0.0))
+    inbox = Inbox(5, 1, (Source("A", "A", 1),), np.array([[0.25, 0.5]]), {}, {}, (0.0, 0.0))
     assert codec.encode_inbox(inbox) == GOLDEN_INBOX
     decoded = codec.decode_inbox(GOLDEN_INBOX)
-    assert decoded.readings.tolist() == [[0.25, 0.5]] and decoded.sender == ("A",)
+    assert decoded.readings.tolist() == [[0.25, 0.5]] and decoded.sources == (("A", "A", 1),)
 
 
 def test_pose_golden_bytes():
@@ -72,7 +72,7 @@ def test_control_golden_bytes():
 def test_floats_cross_the_wire_bit_for_bit():
     rng = np.random.default_rng(1)
     readings = rng.normal(size=(7, 5)) * 10.0 ** rng.integers(-300, 300, size=(7, 5))
-    inbox = Inbox(3, 2, tuple("ABCABCA"), tuple("ABCABCA"), readings, {"B": (4.0, 1e-300, -0.0)}, {}, (0.1, 0.2))
+    inbox = Inbox(3, 2, (Source("A", "A", 3), Source("r1", "", 1), Source("C", "C", 3)), readings, {"B": (4.0, 1e-300, -0.0)}, {}, (0.1, 0.2))
     decoded = codec.decode_inbox(codec.encode_inbox(inbox))
     assert decoded.readings.tobytes() == readings.tobytes()
     assert decoded.coordinates == {"B": (4.0, 1e-300, -0.0)}

@@ -5,7 +5,7 @@ import math
 import numpy as np
 
 from swarm.config import load_scenario
-from swarm.messages import RADIO_OFF, Inbox
+from swarm.messages import RADIO_OFF, Inbox, Source
 from swarm.protocol import AgentProgram, make_program, packets_in_tick, robot_spec
 from swarm.world import World
 
@@ -68,7 +68,7 @@ def test_bad_readings_are_counted_not_averaged():
     readings = np.full((10, 5), 0.1)
     readings[0, 2] = np.nan
     readings[1, 0] = np.inf
-    agent.step(Inbox(tick=1, channel=1, sender=("A",) * 10, role=("A",) * 10, readings=readings))
+    agent.step(Inbox(tick=1, channel=1, sources=(Source("A", "A", 10),), readings=readings))
     acc = agent.state.accumulators["A"]
     assert agent.state.rejected_readings == 2
     assert acc.count.tolist() == [9, 10, 9, 10, 10]
@@ -77,7 +77,7 @@ def test_bad_readings_are_counted_not_averaged():
 
 def test_wrongly_shaped_readings_are_rejected():
     agent = AgentProgram(robot_spec(load_scenario(), "r1"))
-    agent.step(Inbox(tick=1, channel=1, sender=("A",), role=("A",), readings=np.ones((1, 3))))
+    agent.step(Inbox(tick=1, channel=1, sources=(Source("A", "A", 1),), readings=np.ones((1, 3))))
     assert agent.state.rejected_readings == 1 and agent.state.accumulators["A"].count.sum() == 0
 
 

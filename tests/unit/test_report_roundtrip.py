@@ -11,7 +11,7 @@ import pytest
 from services import report
 from services.recorder import Recorder, open_recording, read_session
 from swarm.evaluate import FixRecord, format_table, per_robot_table
-from swarm.messages import Inbox
+from swarm.messages import Inbox, Source
 
 DT_S = 0.01
 
@@ -36,9 +36,8 @@ def recorded(tmp_path):
     ids, roles = ("A", "B", "C", "r1", "r2"), ("beacon-A", "beacon-B", "beacon-C", "agent", "agent")
     poses = np.array([[0, 0, 0, 0], [4.1 / 3.0, 0, 0, 0], [2, 3.3, 0.1, 0], [1, 1, 0, 0], [2, 2, 0, 0]], dtype=float)
     recorder.truth(0, ids, roles, poses)
-    recorder.rx("r1", Inbox(tick=1, channel=2, sender=("B",), role=("B",), readings=np.array([[0.5, 0.7, np.nan]])))
-    recorder.rx("r2", Inbox(tick=1, channel=2, sender=("B",), role=("B",), readings=np.array([[0.5, 0.7, 0.9]])))
-    assert recorder.wants_rx("swarm/unit-run/rx/r1") and not recorder.wants_rx("swarm/unit-run/rx/xr1")
+    recorder.rx("r1", Inbox(tick=1, channel=2, sources=(Source("B", "B", 1),), readings=np.array([[0.5, 0.7, np.nan]])))
+    recorder.rx("r2", Inbox(tick=1, channel=2, sources=(Source("B", "B", 1),), readings=np.array([[0.5, 0.7, 0.9]])))
     covariance = tuple(tuple(float(i * 4 + j) / 7.0 for j in range(4)) for i in range(4))
     fixes = [
         _fix("r1", 10, 0, ok=False),  # a failed fix first: its None fields are not typed yet
