@@ -20,7 +20,7 @@ from swarm import codec
 from swarm.bus import Bus, BusConfig, BusError
 from swarm.config import Scenario
 from swarm.keys import Keys, KeyExprError
-from swarm.messages import Burst, Report
+from swarm.messages import Burst, Inbox, Report
 from swarm.process import Mailbox, Rejections, setup_logging, stop_on_signals
 from swarm.protocol import robot_spec
 from swarm.world import World
@@ -150,8 +150,17 @@ class Medium:
                 self.rejections.reject("unknown-robot", f"liveliness of {name!r}, not in the scenario")
             return
         if alive:
-            if name in self.lost:
-                self.rejections.reject("rejoin", f"{name} came back after it was dropped; ignored")
+            if name in self.lost and name in self.agents:
+                # Back after a cut link: an agent picks up where it was (it did not move).
+                self.lost.discard(name)
+                self.alive_robots.add(name)
+                self.world.rejoin(name)
+                self.event("robot-rejoined", name, f"{name} is back in the swarm")
+                # This tick's inboxes went out while it was away: it hears nothing this tick.
+                self.bus.put(self.keys.rx(name), codec.encode_inbox(Inbox(tick=self.world.tick)))
+            elif name in self.lost:
+                # A beacon's role may have been taken over: a second one would split the frame.
+                self.rejections.reject("rejoin", f"beacon {name} came back after it was dropped; not let in")
             else:
                 self.alive_robots.add(name)
         elif name in self.alive_robots:

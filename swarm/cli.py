@@ -46,12 +46,14 @@ def _router_args(p: argparse.ArgumentParser) -> None:
 
 
 def _router_config(args, listen: tuple[str, ...]) -> BusConfig:
+    """A router session listening on ``listen`` (and linked to ``--connect`` routers, if any)."""
     acl = None if args.acl is None else Path(args.acl).read_text()
     user = password = None
     if getattr(args, "credentials", None):
         creds = read_credentials(args.credentials)
         user, password = creds.user, creds.password
-    return BusConfig(connect=(), listen=listen, mode="router", lease_ms=args.lease_ms,
+    links = tuple(c for c in (getattr(args, "connect", None) or ()) if not c.startswith("rerun"))
+    return BusConfig(connect=links, listen=listen, mode="router", lease_ms=args.lease_ms,
                      auth_dictionary=args.auth_dictionary, access_control=acl, user=user, password=password)
 
 
@@ -83,6 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--connect-viewer", default=None, metavar="URL", help="also stream to a Rerun viewer at URL")
     p.add_argument("--transport", choices=("router", "embedded"), default="router",
                    help="a separate router process (default), or the medium hosting the router")
+    p.add_argument("--hosts", default=None, metavar="HOSTS.toml",
+                   help="place processes on hosts (shell prefixes such as 'ip netns exec NAME' or 'ssh HOST')")
 
     p = sub.add_parser("batch", help="run a scenario in the in-process batch simulator")
     _scenario_args(p, positional=True)
@@ -90,6 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("router", help="run the Zenoh router")
     p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT", help=f"default {DEFAULT_ENDPOINT}")
+    p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+                   help="another host's router to link with (repeatable)")
     p.add_argument("--lease-ms", type=int, default=None)
     _router_args(p)
 
@@ -121,13 +127,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command == "launch" and args.hosts and args.transport == "embedded":
+        parser.error("--hosts links one router per host: it needs --transport router")
     try:
         if args.command == "launch":
             from .launcher import launch
 
             return launch(args.scenario, tuple(args.overrides), args.record, args.summary, args.realtime,
-                          args.connect_viewer, args.transport)
+                          args.connect_viewer, args.transport, args.hosts)
         if args.command == "batch":
             return _batch(args)
         if args.command == "router":

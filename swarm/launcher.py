@@ -33,6 +33,7 @@ from .config import Scenario, load_scenario
 from .evaluate import FixRecord, FixScorer, format_table, per_robot_table
 from .keys import Keys, KeyExprError
 from .process import Mailbox
+from .hosts import load_hosts
 from .security import read_credentials, write_run_security
 
 #: Grace periods of the shutdown sequence, seconds.
@@ -116,13 +117,18 @@ class Launcher:
         log_dir: str | Path | None = None,
         viewer_url: str | None = None,
         transport: str = "router",
+        hosts: str | Path | None = None,
     ) -> None:
         if transport not in TRANSPORTS:
             raise ValueError(f"transport must be one of {TRANSPORTS}, not {transport!r}")
         self.transport = transport
+        self.hosts = None if hosts is None else load_hosts(hosts)  # raises ScenarioError
+        if self.hosts is not None and transport != "router":
+            raise ValueError("a multi-host run links one router per host: use transport 'router'")
         self.scenario_arg = None if scenario is None else str(scenario)
         self.overrides = tuple(overrides)
         self.scenario: Scenario = load_scenario(self.scenario_arg, self.overrides)  # raises ScenarioError
+        self._placed = None if self.hosts is None else self.hosts.placement(self.scenario, str(hosts))
         self.record = Path(record).resolve()
         self.summary_path = None if summary is None else Path(summary)
         self.run_id = run_id or secrets.token_hex(4)
@@ -146,11 +152,13 @@ class Launcher:
 
     # -- processes --------------------------------------------------------------------------
 
-    def _spawn(self, name: str, kind: str, args: list[str]) -> Child:
+    def _spawn(self, name: str, kind: str, args: list[str], prefix: list[str] = ()) -> Child:
+        """Start ``swarm <args>`` (on another host when ``prefix`` is a shell prefix such as
+        ``ip netns exec NAME`` or ``ssh HOST``)."""
         log_path = self.log_dir / f"{name}.log"
         log = open(log_path, "wb")
         popen = subprocess.Popen(
-            [sys.executable, "-m", "swarm.cli", *args],
+            [*prefix, sys.executable, "-m", "swarm.cli", *args],
             stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent,
         )
         log.close()
@@ -168,8 +176,6 @@ class Launcher:
         """Start every process and return once all of them are up (liveliness).
 
         ``announce()`` is called once the router's endpoint is known."""
-        port = free_port()
-        self.endpoint = f"tcp/127.0.0.1:{port}"
         lease = ["--lease-ms", str(self.scenario.lease_ms)]
         robot_ids = [r.id for r in self.scenario.robots]
         creds: dict[str, list[str]] = {}
@@ -181,16 +187,32 @@ class Launcher:
             router_security = ["--auth-dictionary", str(dictionary), "--acl", str(acl)]
             mine = read_credentials(files["launcher"])
             launcher_user, launcher_password = mine.user, mine.password
-        common = ["--run", self.run_id, "--connect", self.endpoint, *lease]
+        # Where each process runs (a shell prefix) and which router it joins.
+        if self.hosts is None:
+            self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+            self._placement = {name: ([], self.endpoint) for name in [*robot_ids, "medium", "recorder"]}
+        else:
+            self.endpoint = self.hosts.endpoint(self.hosts.hosts[0])
+            self._placement = {name: (h.argv_prefix, self.hosts.endpoint(h)) for name, h in self._placed.items()}
+
+        def common(name: str) -> list[str]:
+            return ["--run", self.run_id, "--connect", self._placement[name][1], *lease, *creds.get(name, [])]
+
         medium = ["medium", "--run", self.run_id, *lease, *creds.get("medium", []), *self._scenario_args(),
                   "--wait-for", "recorder,launcher"]
         if self.transport == "embedded":
             medium += ["--listen", self.endpoint, *router_security]
         else:
-            medium += ["--connect", self.endpoint]
+            medium += ["--connect", self._placement["medium"][1]]
         if self.realtime:
             medium += ["--realtime", repr(self.realtime)]
-        if self.transport == "router":
+        if self.hosts is not None:
+            first = self.hosts.endpoint(self.hosts.hosts[0])
+            for host in self.hosts.hosts:
+                link = [] if self.hosts.endpoint(host) == first else ["--connect", first]
+                router = ["router", "--listen", self.hosts.endpoint(host), *link, *lease, *router_security]
+                self._spawn(f"router-{host.name}", "router", router, host.argv_prefix)
+        elif self.transport == "router":
             self._spawn("router", "router", ["router", "--listen", self.endpoint, *lease, *router_security])
         else:
             self._spawn("medium", "medium", medium)
@@ -205,15 +227,14 @@ class Launcher:
         self.bus.subscribe(self.keys.event("*"), lambda _k, p: post("event", p))
         self.bus.watch_liveliness(self.keys.alive("*", "*"), lambda k, alive: post("alive", k, alive))
         self.bus.declare_token(self.keys.alive("service", "launcher"))
-        recorder = ["recorder", *common, *creds.get("recorder", []), "--output", str(self.record),
-                    "--dt-s", repr(self.scenario.dt_s)]
+        recorder = ["recorder", *common("recorder"), "--output", str(self.record), "--dt-s", repr(self.scenario.dt_s)]
         if self.viewer_url:
             recorder += ["--connect-viewer", self.viewer_url]
-        self._spawn("recorder", "recorder", recorder)
+        self._spawn("recorder", "recorder", recorder, self._placement["recorder"][0])
         if self.transport == "router":
-            self._spawn("medium", "medium", medium)
+            self._spawn("medium", "medium", medium, self._placement["medium"][0])
         for robot in self.scenario.robots:
-            self._spawn(robot.id, "robot", ["robot", *common, *creds.get(robot.id, []), "--id", robot.id])
+            self._spawn(robot.id, "robot", ["robot", *common(robot.id), "--id", robot.id], self._placement[robot.id][0])
         wanted = {"service/medium", "service/recorder"} | {f"robot/{r.id}" for r in self.scenario.robots}
         deadline = time.monotonic() + timeout_s
         while not wanted <= self.alive:
@@ -439,10 +460,12 @@ def launch(
     realtime: float | None = None,
     viewer_url: str | None = None,
     transport: str = "router",
+    hosts: str | None = None,
     out=sys.stdout,
 ) -> int:
     """The ``swarm launch`` command; returns its exit code."""
-    launcher = Launcher(scenario, overrides, record, summary, realtime=realtime, viewer_url=viewer_url, transport=transport)
+    launcher = Launcher(scenario, overrides, record, summary, realtime=realtime, viewer_url=viewer_url,
+                        transport=transport, hosts=hosts)
     interrupted: list[int] = []
 
     def on_signal(signum, _frame):

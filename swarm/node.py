@@ -17,6 +17,8 @@ from .process import Mailbox, Rejections, setup_logging, stop_on_signals
 from .protocol import make_program
 
 EXIT_OK, EXIT_NO_SPEC, EXIT_MEDIUM_LOST, EXIT_BUS, EXIT_PROGRAM_FAILED = 0, 4, 5, 6, 7
+#: How long a robot waits for a medium it lost sight of before it stops, seconds.
+MEDIUM_GRACE_S = 10.0
 
 
 def wait_for_medium(mailbox: Mailbox, timeout_s: float) -> str | None:
@@ -40,8 +42,13 @@ def fetch_spec(bus: Bus, keys: Keys, robot_id: str, timeout_s: float = 5.0):
     return None
 
 
-def run_robot(run: str, robot_id: str, bus_config: BusConfig, spec_timeout_s: float = 30.0) -> int:
-    """Run robot ``robot_id`` of run ``run`` until shutdown; returns the exit code."""
+def run_robot(
+    run: str, robot_id: str, bus_config: BusConfig, spec_timeout_s: float = 30.0, medium_grace_s: float = MEDIUM_GRACE_S
+) -> int:
+    """Run robot ``robot_id`` of run ``run`` until shutdown; returns the exit code.
+
+    A robot that loses sight of the medium (its liveliness token goes) waits ``medium_grace_s``
+    for it to come back, as it does when only the network link was cut, then stops."""
     log = setup_logging(f"robot {robot_id}")
     keys = Keys(run)
     mailbox = Mailbox()
@@ -103,8 +110,12 @@ def run_robot(run: str, robot_id: str, bus_config: BusConfig, spec_timeout_s: fl
         bus.serve(keys.introspect(robot_id), lambda _k: codec.encode_names("introspect", bus.subscriptions))
         bus.declare_token(keys.alive("robot", robot_id))
         log.info("ready as %s", spec.role)
+        medium_lost_at = None
         while True:
-            item = mailbox.take(timeout_s=1.0)
+            item = mailbox.take(timeout_s=0.5)
+            if medium_lost_at is not None and time.monotonic() - medium_lost_at > medium_grace_s:
+                log.error("the medium has been gone for %.0f s; stopping", medium_grace_s)
+                return EXIT_MEDIUM_LOST
             if item is None:
                 continue
             kind = item[0]
@@ -112,9 +123,15 @@ def run_robot(run: str, robot_id: str, bus_config: BusConfig, spec_timeout_s: fl
                 return EXIT_OK
             if kind == "crash":
                 return EXIT_PROGRAM_FAILED
-            if kind == "medium" and not item[1]:
-                log.error("the medium is gone; stopping")
-                return EXIT_MEDIUM_LOST
+            if kind == "medium":
+                # Its token also goes when only the link to it does: wait for it to come back.
+                if not item[1] and medium_lost_at is None:
+                    log.warning("lost sight of the medium; waiting up to %.0f s for it", medium_grace_s)
+                    medium_lost_at = time.monotonic()
+                elif item[1] and medium_lost_at is not None:
+                    log.info("the medium is back")
+                    medium_lost_at = None
+                continue
             if kind == "control":
                 try:
                     if codec.decode_control(item[1]) == "shutdown":

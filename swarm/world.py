@@ -59,6 +59,10 @@ class World:
             self.alive[self.index[robot_id]] = False
             self._lost.append(robot_id)
 
+    def rejoin(self, robot_id: str) -> None:
+        """Let a dropped robot back in, where it stood when it left."""
+        self.alive[self.index[robot_id]] = True
+
     def truth(self) -> np.ndarray:
         """Every robot's true pose ``(x, y, z, heading)`` in the beacons' global frame, (N, 4)."""
         position = self.frame.to_global(self.poses[:, :3])

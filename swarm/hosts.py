@@ -1,0 +1,90 @@
+"""Where a run's processes go: ``swarm launch --hosts HOSTS.toml``.
+
+    port = 7447                    # every host's router listens on address:port
+    [[hosts]]
+    name = "core"
+    prefix = "ip netns exec lab-1" # how to run a command there ("ssh core.lab", or "" for here)
+    address = "10.77.0.1"          # where that host's router listens
+    runs = ["medium", "recorder"]  # process names, or "beacons", "agents", "services"
+
+Every host runs a router; every router links to the first host's router, and each process
+joins the router of its own host. A process that no host claims runs on the first host. The
+launcher itself must reach the first host's router.
+"""
+
+from __future__ import annotations
+
+import shlex
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from .config import Scenario, ScenarioError, convert
+
+GROUPS = {"beacons", "agents", "services"}
+SERVICE_PROCESSES = ("medium", "recorder")
+
+
+@dataclass(frozen=True)
+class HostConfig:
+    """One host: its name, the shell prefix that runs a command on it, its router's address."""
+
+    name: str
+    prefix: str = ""
+    address: str = "127.0.0.1"
+    runs: tuple[str, ...] = ()
+
+    @property
+    def argv_prefix(self) -> list[str]:
+        return shlex.split(self.prefix)
+
+
+@dataclass(frozen=True)
+class HostsConfig:
+    """The hosts of a multi-host run."""
+
+    hosts: tuple[HostConfig, ...]
+    port: int = 7447
+
+    def endpoint(self, host: HostConfig) -> str:
+        return f"tcp/{host.address}:{self.port}"
+
+    def placement(self, scenario: Scenario, source: str = "<hosts>") -> dict[str, HostConfig]:
+        """The host of every process of ``scenario`` (robots by id, ``medium``, ``recorder``)."""
+        beacons = [r.id for r in scenario.robots if r.role != "agent"]
+        agents = [r.id for r in scenario.robots if r.role == "agent"]
+        names = {"beacons": beacons, "agents": agents, "services": list(SERVICE_PROCESSES)}
+        known = set(beacons) | set(agents) | set(SERVICE_PROCESSES)
+        placed: dict[str, HostConfig] = {}
+        for i, host in enumerate(self.hosts):
+            for j, entry in enumerate(host.runs):
+                members = names.get(entry, [entry])
+                if entry not in GROUPS and entry not in known:
+                    raise ScenarioError(source, f"hosts[{i}].runs[{j}]", f"{entry!r} is no process of the scenario")
+                for name in members:
+                    if name in placed:
+                        raise ScenarioError(source, f"hosts[{i}].runs[{j}]", f"{name} is already placed on {placed[name].name}")
+                    placed[name] = host
+        for name in known - set(placed):
+            placed[name] = self.hosts[0]
+        return placed
+
+
+def load_hosts(path: str | Path) -> HostsConfig:
+    """Load and check a hosts file (errors name the file and the key path)."""
+    source = str(path)
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except OSError as exc:
+        raise ScenarioError(source, "", f"cannot read: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(source, "", f"not valid TOML: {exc}") from None
+    hosts = convert(HostsConfig, data, "", source)
+    if not hosts.hosts:
+        raise ScenarioError(source, "hosts", "name at least one host")
+    if not 0 < hosts.port < 65536:
+        raise ScenarioError(source, "port", f"must be a TCP port, got {hosts.port}")
+    names = [h.name for h in hosts.hosts]
+    if len(set(names)) != len(names):
+        raise ScenarioError(source, "hosts", f"host names repeat: {names}")
+    return hosts
