@@ -1,12 +1,13 @@
 """Estimators: each turns a :class:`Measurement` into a :class:`Fix`.
 
 ``paper`` is the seed paper's closed form; ``surveyed`` is the joint maximum likelihood with
-beacons' coordinates known. Look one up by name with :func:`get_estimator`.
+beacons' coordinates known; ``ml`` is the maximum likelihood without them (the paper's
+robot-only setting). Look one up by name with :func:`get_estimator`.
 """
 
 from collections.abc import Callable
 
-from . import paper, surveyed
+from . import ml, paper, surveyed
 from .base import BEACON_ROLES, REASONS, BeaconObservation, Fix, Measurement
 
 Estimator = Callable[..., Fix]
@@ -14,6 +15,7 @@ Estimator = Callable[..., Fix]
 ESTIMATORS: dict[str, Estimator] = {
     paper.METHOD: paper.estimate,
     surveyed.METHOD: surveyed.estimate,
+    ml.METHOD: ml.estimate,
 }
 
 
