@@ -24,7 +24,7 @@ timelines, ``sim_time`` (seconds of simulated time) and ``tick``. Entity paths:
                                             ``Recorder(rssi_robot=...)``) heard on ``channel``
                                             during a tick (in the radio model's unit), logged
                                             at that tick
-``/metrics/rejections/<kind>``              Scalars, input rejected by the medium, at the end
+``/metrics/rejections/<source>/<kind>``     Scalars, input the medium or a robot rejected, at the end
 ``/events``                                 TextLog: start, robots lost, finish, rejections
 ==========================================  ==================================================
 
@@ -249,7 +249,7 @@ class Recorder:
         level = "WARN" if event["kind"] in ("robot-lost", "aborted") else "INFO"
         self.rec.log("/events", rr.TextLog(f"[{event['kind']}] {event['robot']}: {event['text']}", level=level))
         for kind, count in (event.get("rejections") or {}).items():
-            self.rec.log(f"/metrics/rejections/{kind}", rr.Scalars(float(count)))
+            self.rec.log(f"/metrics/rejections/{event['robot']}/{kind}", rr.Scalars(float(count)))
 
     def status(self, status: dict) -> None:
         if status["state"] in ("finished", "aborted"):
@@ -297,9 +297,16 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
             log.info("recording to %s", output)
             stop_at = None
             listening_to_rx = None
-            while stop_at is None or (time.monotonic() < stop_at and not recorder.complete()):
+            robots_alive: set[str] = set()
+            bus.watch_liveliness(keys.alive("robot", "*"), lambda k, up: post("alive", up, k))
+            # On shutdown, wait (bounded) for the fixes in flight and for the robots to leave:
+            # their last words (rejection counts) come just before they do.
+            while stop_at is None or (time.monotonic() < stop_at and not (recorder.complete() and not robots_alive)):
                 item = mailbox.take(0.2)
                 if item is None:
+                    continue
+                if item[0] == "alive":
+                    (robots_alive.add if item[1] else robots_alive.discard)(item[2])
                     continue
                 kind, payload = item[0], item[1]
                 if kind == "signal" or kind == "control":

@@ -98,7 +98,7 @@ class Progress:
     fixes: dict[str, int] = field(default_factory=dict)
     detail: str = ""
     events: list[dict] = field(default_factory=list)
-    rejections: dict[str, int] = field(default_factory=dict)
+    rejections: dict[str, dict[str, int]] = field(default_factory=dict)  # per source, per kind
     timing: dict[str, float] = field(default_factory=dict)
 
 
@@ -275,7 +275,7 @@ class Launcher:
                 event = codec.decode_event(item[1])
                 self.progress.events.append(event)
                 if event.get("rejections"):
-                    self.progress.rejections = dict(event["rejections"])
+                    self.progress.rejections[event["robot"]] = dict(event["rejections"])
                 if event.get("timing"):
                     self.progress.timing = dict(event["timing"])
             elif kind == "alive":
@@ -427,10 +427,19 @@ class Launcher:
             "processes": [c.describe() for c in self.children.values()],
             "crashed": self.crashed,
             "events": self.progress.events,
-            "rejections": self.progress.rejections,
+            "rejections": self.rejection_totals(),
+            "rejections_by_source": self.progress.rejections,
             "timing": self.progress.timing,
             "logs": str(self.log_dir),
         }
+
+    def rejection_totals(self) -> dict[str, int]:
+        """Input rejected anywhere in the run (medium and robots), per kind."""
+        totals: dict[str, int] = {}
+        for counts in self.progress.rejections.values():
+            for kind, n in counts.items():
+                totals[kind] = totals.get(kind, 0) + n
+        return totals
 
     def write_summary(self) -> dict:
         summary = self.summary()

@@ -110,31 +110,43 @@ def run_robot(
         bus.serve(keys.introspect(robot_id), lambda _k: codec.encode_names("introspect", bus.subscriptions))
         bus.declare_token(keys.alive("robot", robot_id))
         log.info("ready as %s", spec.role)
-        medium_lost_at = None
-        while True:
-            item = mailbox.take(timeout_s=0.5)
-            if medium_lost_at is not None and time.monotonic() - medium_lost_at > medium_grace_s:
-                log.error("the medium has been gone for %.0f s; stopping", medium_grace_s)
-                return EXIT_MEDIUM_LOST
-            if item is None:
-                continue
-            kind = item[0]
-            if kind == "signal":
-                return EXIT_OK
-            if kind == "crash":
-                return EXIT_PROGRAM_FAILED
-            if kind == "medium":
-                # Its token also goes when only the link to it does: wait for it to come back.
-                if not item[1] and medium_lost_at is None:
-                    log.warning("lost sight of the medium; waiting up to %.0f s for it", medium_grace_s)
-                    medium_lost_at = time.monotonic()
-                elif item[1] and medium_lost_at is not None:
-                    log.info("the medium is back")
-                    medium_lost_at = None
-                continue
-            if kind == "control":
-                try:
-                    if codec.decode_control(item[1]) == "shutdown":
-                        return EXIT_OK
-                except codec.CodecError as exc:
-                    rejections.reject(exc.reason, str(exc))
+        code = serve(log, mailbox, rejections, medium_grace_s)
+        counts = dict(rejections.counts)
+        if program.rejected_readings:
+            counts["bad-reading"] = program.rejected_readings
+        if counts:  # never silent: the launcher and the recorder collect these
+            bus.put(keys.event(robot_id), codec.encode_event(expected_tick[0], "rejections", robot_id,
+                                                            f"{sum(counts.values())} inputs rejected", rejections=counts))
+        return code
+
+
+def serve(log, mailbox: Mailbox, rejections: Rejections, medium_grace_s: float) -> int:
+    """The robot's main thread: signals, control and the medium's liveliness, until it stops."""
+    medium_lost_at = None
+    while True:
+        item = mailbox.take(timeout_s=0.5)
+        if medium_lost_at is not None and time.monotonic() - medium_lost_at > medium_grace_s:
+            log.error("the medium has been gone for %.0f s; stopping", medium_grace_s)
+            return EXIT_MEDIUM_LOST
+        if item is None:
+            continue
+        kind = item[0]
+        if kind == "signal":
+            return EXIT_OK
+        if kind == "crash":
+            return EXIT_PROGRAM_FAILED
+        if kind == "medium":
+            # Its token also goes when only the link to it does: wait for it to come back.
+            if not item[1] and medium_lost_at is None:
+                log.warning("lost sight of the medium; waiting up to %.0f s for it", medium_grace_s)
+                medium_lost_at = time.monotonic()
+            elif item[1] and medium_lost_at is not None:
+                log.info("the medium is back")
+                medium_lost_at = None
+            continue
+        if kind == "control":
+            try:
+                if codec.decode_control(item[1]) == "shutdown":
+                    return EXIT_OK
+            except codec.CodecError as exc:
+                rejections.reject(exc.reason, str(exc))

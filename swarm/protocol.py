@@ -111,6 +111,8 @@ class BeaconProgram:
         self._heard: dict[str, tuple[float, float, float]] = {}
         #: Why the survey failed, if it did (the beacon then serves without coordinates).
         self.survey_failure: str | None = None
+        #: Readings it could not use (NaN or infinite).
+        self.rejected_readings = 0
         if coordinates is not None:  # a replacement: it knows where it stands, no survey
             self.coordinates, self.phase = tuple(float(v) for v in coordinates), "serve"
 
@@ -135,7 +137,9 @@ class BeaconProgram:
         if inbox.channel == self.spec.beacon_channels[role]:
             for block in runs_of(inbox, role):
                 values = block[:, self._centre] if block.shape[1] > self._centre else np.zeros(0)
-                values = values[np.isfinite(values)]
+                finite = np.isfinite(values)
+                self.rejected_readings += int((~finite).sum())
+                values = values[finite]
                 self._sums[role][0] += float(values.sum())
                 self._sums[role][1] += len(values)
         if self._sums[role][1] >= self.spec.beacons.survey_packets:
@@ -230,6 +234,11 @@ class AgentProgram:
     def done(self) -> bool:
         """True once the agent has made all its fixes."""
         return self.state.phase == "done"
+
+    @property
+    def rejected_readings(self) -> int:
+        """Readings it could not use (NaN, infinite or of the wrong shape)."""
+        return self.state.rejected_readings
 
     def step(self, inbox: Inbox) -> Step:
         """Consume one tick's readings; decide this tick's channel, motion and transmissions."""
