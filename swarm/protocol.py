@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .config import BEACON_ROLE_NAMES, Scenario, signal_model
-from .estimators import BEACON_ROLES, BeaconObservation, Fix, Measurement, get_estimator
+from .estimators import BEACON_ROLES, BeaconObservation, Fix, Measurement, get_estimator, surveyed
 from .messages import RADIO_OFF, Burst, Inbox, PoseReport, Report, RobotSpec
 from .rng import Stream, name_key
 from .survey import SurveyError, beacon_coordinates
@@ -93,7 +93,7 @@ class BeaconProgram:
     It transmits throughout (a separate transceiver from its receivers).
     """
 
-    def __init__(self, spec: RobotSpec, coordinates: tuple[float, float, float] | None = None) -> None:
+    def __init__(self, spec: RobotSpec, prior: np.ndarray | None = None) -> None:
         if spec.role not in BEACON_ROLE_NAMES or spec.channel is None:
             raise ValueError(f"{spec.id}: a beacon needs a beacon role and a channel")
         self.spec = spec
@@ -113,8 +113,12 @@ class BeaconProgram:
         self.survey_failure: str | None = None
         #: Readings it could not use (NaN or infinite).
         self.rejected_readings = 0
-        if coordinates is not None:  # a replacement: it knows where it stands, no survey
-            self.coordinates, self.phase = tuple(float(v) for v in coordinates), "serve"
+        # A replacement knows roughly where it stands (``prior``, its dead-reckoned pose): it
+        # locates itself precisely from the two remaining beacons before it announces anything.
+        self.prior = None if prior is None else np.asarray(prior, dtype=float)
+        if self.prior is not None:
+            self.phase = "locate"
+            self._located = {r: _Accumulator.empty(layout.size) for r in self.others}
 
     @property
     def done(self) -> bool:
@@ -123,14 +127,41 @@ class BeaconProgram:
 
     def step(self, inbox: Inbox) -> Step:
         """Survey if still surveying; transmit this tick's packets on the beacon channel."""
-        channel = RADIO_OFF
+        channel, events = RADIO_OFF, ()
+        if self.phase == "locate":
+            channel, events = self._locate(inbox)
         if self.phase == "measure":
             channel = self._measure(inbox)
         if self.phase == "share":
             channel = self._share(inbox)
         n = packets_in_tick(self.spec.beacons.packet_rate_hz, self.spec.dt_s, inbox.tick)
         burst = Burst(self.spec.channel, tuple(range(n)), "beacon", self.role, self.coordinates, self.ranges)
-        return Step(Report(self.spec.id, inbox.tick, channel, (burst,) if n else (), done=True))
+        return Step(Report(self.spec.id, inbox.tick, channel, (burst,) if n else (), done=True), None, events)
+
+    def _locate(self, inbox: Inbox) -> tuple[int, tuple[tuple[str, str], ...]]:
+        """Average ``survey_packets`` of each remaining beacon, then solve for its own pose."""
+        pending = [r for r in self.others if self._located[r].count.min() < self.spec.beacons.survey_packets]
+        if pending:
+            role = pending[0]
+            if inbox.channel == self.spec.beacon_channels[role] and role in inbox.coordinates:
+                acc = self._located[role]
+                for block in runs_of(inbox, role):
+                    finite = np.isfinite(block)
+                    acc.total += np.where(finite, block, 0.0).sum(axis=0)
+                    acc.count += finite.sum(axis=0)
+                acc.coordinates = inbox.coordinates[role]
+            pending = [r for r in self.others if self._located[r].count.min() < self.spec.beacons.survey_packets]
+            if pending:
+                return self.spec.beacon_channels[pending[0]], ()
+        measurement = Measurement(self.spec.layout, self._model, {r: a.observation() for r, a in self._located.items()})
+        fix = surveyed.estimate(measurement, planar=self.spec.agent.planar, initial=self.prior, roles=tuple(self.others))
+        self.phase = "serve"
+        if fix.ok:
+            self.coordinates = tuple(float(v) for v in fix.position)
+            text = f"{self.spec.id} located itself at {', '.join(f'{v:.3f}' for v in self.coordinates)} as beacon {self.role}"
+            return RADIO_OFF, (("located", text),)
+        self.coordinates = tuple(float(v) for v in self.prior[:3])
+        return RADIO_OFF, (("locate-failed", f"{self.spec.id}: {fix.reason}; announcing its dead-reckoned position"),)
 
     def _measure(self, inbox: Inbox) -> int:
         role = self.others[self.target]
@@ -299,14 +330,13 @@ class AgentProgram:
         return tuple(events)
 
     def _take_role(self, role: str) -> tuple[str, str]:
-        # Where it stands now: its last fix, carried forward by odometry since.
+        # Where it stands now, roughly: its last fix carried forward by odometry since.
         if self.state.dead_reckoning is None:
-            return ("failover-failed", f"{self.spec.id} was elected beacon {role} but has no fix to announce")
-        coordinates = tuple(float(v) for v in self.state.dead_reckoning[:3])
+            return ("failover-failed", f"{self.spec.id} was elected beacon {role} but has no fix to start from")
         spec = dataclasses.replace(self.spec, role=f"beacon-{role}", channel=self.spec.beacon_channels[role])
-        self.successor = BeaconProgram(spec, coordinates=coordinates)
+        self.successor = BeaconProgram(spec, prior=self.state.dead_reckoning.copy())
         self.state.phase, self.state.plan = "done", []
-        return ("role-change", f"{self.spec.id} became beacon {role} at {', '.join(f'{v:.3f}' for v in coordinates)}")
+        return ("role-change", f"{self.spec.id} became beacon {role}")
 
     def _collect(self, inbox: Inbox) -> None:
         role = BEACON_ROLES[self.state.target]

@@ -102,16 +102,19 @@ class Fix:
         return Fix(method=method, reason=reason, detail=detail or REASONS[reason])
 
 
-def beacon_ranges(method: str, measurement: Measurement) -> dict[str, np.ndarray] | Fix:
+def beacon_ranges(
+    method: str, measurement: Measurement, roles: tuple[str, ...] = BEACON_ROLES
+) -> dict[str, np.ndarray] | Fix:
     """Turn each beacon's mean readings into ranges per receiver, or say why they cannot be.
 
     Returns
     -------
     dict or Fix
-        Ranges in metres per role (``d = model.range_from_reading(mean)``), or a failed Fix.
+        Ranges in metres per role of ``roles`` (``d = model.range_from_reading(mean)``), or a
+        failed Fix.
     """
     ranges: dict[str, np.ndarray] = {}
-    for role in BEACON_ROLES:
+    for role in roles:
         obs = measurement.observations.get(role)
         if obs is None:
             return Fix.failed(method, "missing-beacon", f"no packets of beacon {role}")

@@ -72,7 +72,7 @@ def _initial_guess(ranges: dict[str, np.ndarray], centre: int, beacons: np.ndarr
     Without the planar option z = 0 is a saddle between the two mirror solutions of coplanar
     beacons, so the heights ``mean(b_z) +- sqrt(mean(dc^2 - |xy - b_xy|^2))`` are tried as well.
     """
-    dc = np.array([ranges[role][centre] for role in BEACON_ROLES])
+    dc = np.array([r[centre] for r in ranges.values()])  # in the order of ``beacons``
     # |p - b_j|^2 = dc_j^2; subtracting the equation of A linearizes it in p.
     a_mat = 2.0 * (beacons[1:, :2] - beacons[0, :2])
     z = 0.0 if planar_z is None else planar_z
@@ -97,12 +97,25 @@ def _initial_guess(ranges: dict[str, np.ndarray], centre: int, beacons: np.ndarr
     return best[1]
 
 
-def estimate(measurement: Measurement, planar: bool = True, height: float = 0.0) -> Fix:
-    """Global pose with covariance from beacons that announced their global coordinates."""
-    ranges = beacon_ranges(METHOD, measurement)
+def estimate(
+    measurement: Measurement,
+    planar: bool = True,
+    height: float = 0.0,
+    *,
+    initial: np.ndarray | None = None,
+    roles: tuple[str, ...] = BEACON_ROLES,
+) -> Fix:
+    """Global pose with covariance from beacons that announced their global coordinates.
+
+    ``roles`` and ``initial`` serve a robot that must locate itself from fewer beacons, such
+    as an agent taking over a lost beacon's role: with two beacons the closed-form start is
+    ambiguous (the mirror image across their line fits as well), so the solver starts from
+    ``initial`` ``(x, y, z, heading)`` (its dead-reckoned pose) and finds the nearby minimum.
+    """
+    ranges = beacon_ranges(METHOD, measurement, roles)
     if isinstance(ranges, Fix):
         return ranges
-    coords = [measurement.observations[role].coordinates for role in BEACON_ROLES]
+    coords = [measurement.observations[role].coordinates for role in roles]
     if any(c is None for c in coords):
         return Fix.failed(METHOD, "beacon-coordinates-unknown")
     beacons = np.array(coords, dtype=float)
@@ -114,15 +127,19 @@ def estimate(measurement: Measurement, planar: bool = True, height: float = 0.0)
     at_origin = np.flatnonzero(np.all(layout.positions == 0.0, axis=1))
     centre = int(at_origin[0]) if len(at_origin) else int(np.argmin(np.linalg.norm(layout.positions, axis=1)))
     planar_z = height if planar else None
-    d_hat = np.stack([ranges[role] for role in BEACON_ROLES], axis=1)  # (m, 3)
-    counts = np.stack([measurement.observations[role].count for role in BEACON_ROLES], axis=1)
+    d_hat = np.stack([ranges[role] for role in roles], axis=1)  # (m, beacons)
+    counts = np.stack([measurement.observations[role].count for role in roles], axis=1)
     noise_free = _is_noise_free(measurement.model)
     w = _weights(measurement.model, d_hat, counts, noise_free)
 
-    try:
-        theta = _initial_guess(ranges, centre, beacons, planar_z, layout.positions, d_hat, w)
-    except np.linalg.LinAlgError:
-        return Fix.failed(METHOD, "not-converged", "no closed-form start from these ranges")
+    if initial is not None:
+        start = np.asarray(initial, dtype=float).reshape(4)
+        theta = start[[0, 1, 3]] if planar else start.copy()
+    else:
+        try:
+            theta = _initial_guess(ranges, centre, beacons, planar_z, layout.positions, d_hat, w)
+        except np.linalg.LinAlgError:
+            return Fix.failed(METHOD, "not-converged", "no closed-form start from these ranges")
     damping = 1e-3
     d, jac = _predict(theta, planar_z, layout.positions, beacons)
     cost = float(np.sum(w * (d_hat - d) ** 2))
