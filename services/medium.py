@@ -2,7 +2,10 @@
 
 Per tick ``k``: publish the truth of tick ``k``, send every live robot its Inbox, wait until
 every live robot's report for ``k`` (and the bursts it announced) is in, then
-:meth:`swarm.world.World.step` computes the deliveries and motion. Membership comes from
+:meth:`swarm.world.World.step` computes the deliveries and motion. A robot whose last report
+committed to the same actions up to a later tick (``Report.until``) is not asked before then:
+its inboxes are kept and sent in one batch when its answer is due, which is what lets many
+robot processes keep up (a beacon answers once, an agent once per averaging or per segment). Membership comes from
 liveliness tokens: a robot whose token goes (killed, or hung past its lease) is dropped and the
 run goes on. The run ends when every live agent reports done (or at ``max_ticks``); the medium
 then announces ``finished`` and serves until the launcher's shutdown.
@@ -28,6 +31,8 @@ from swarm.world import World
 EXIT_OK, EXIT_START_TIMEOUT, EXIT_BUS, EXIT_SIGNAL = 0, 2, 6, 0
 #: Publish a progress status at most this often (seconds of wall time).
 STATUS_INTERVAL_S = 0.25
+#: Publish the truth every this many ticks (and at every tick with a fix, and the last one).
+TRUTH_EVERY = 10
 
 
 @dataclass
@@ -53,7 +58,7 @@ class _TickAnswers:
         return Report(
             robot=report.robot, tick=report.tick, channel=report.channel,
             bursts=tuple(bursts[i] for i in sorted(bursts) if i < n),
-            command=report.command, fixes=report.fixes, done=report.done,
+            command=report.command, fixes=report.fixes, done=report.done, until=report.until,
         )
 
 
@@ -78,6 +83,13 @@ class Medium:
         self.fixes: dict[str, int] = {rid: 0 for rid in self.agents}
         self.lost: set[str] = set()
         self.answers: dict[int, _TickAnswers] = {}
+        # Commitments (Report.until): a robot's last fresh report stands until commit_until, so
+        # it answers only when that runs out, and gets the inboxes in between in one batch.
+        self.standing: dict[str, Report] = {}
+        self.commit_until: dict[str, int] = {}
+        self.pending: dict[str, list[Inbox]] = {}
+        self.needed: set[str] = set()  # robots whose fresh report the current tick waits for
+        self.membership_changed_at: int | None = None
         self._lock = threading.Lock()  # answers, alive sets and rejections, shared with callbacks
         self.stopping = False
         self.signalled = False
@@ -133,7 +145,7 @@ class Medium:
             robot = handler(key, payload)
             answers = self.answers.get(self.world.tick)
             if robot is not None and answers is not None and answers.update(robot):
-                if self.alive_robots <= answers.completed:
+                if self.needed <= answers.completed:
                     self.mailbox.post("complete")
 
     def _on_liveliness(self, key: str, alive: bool) -> None:
@@ -156,7 +168,10 @@ class Medium:
                 self.alive_robots.add(name)
                 self.world.rejoin(name)
                 self.event("robot-rejoined", name, f"{name} is back in the swarm")
-                # This tick's inboxes went out while it was away: it hears nothing this tick.
+                # This tick's inboxes went out while it was away: it hears nothing this tick,
+                # and answers it.
+                self.pending[name], self.commit_until[name] = [], -1
+                self.needed.add(name)
                 self.bus.put(self.keys.rx(name), codec.encode_inbox(Inbox(tick=self.world.tick)))
             elif name in self.lost:
                 # A beacon's role may have been taken over: a second one would split the frame.
@@ -167,6 +182,10 @@ class Medium:
             self.alive_robots.discard(name)
             self.lost.add(name)
             self.world.remove(name)
+            self.needed.discard(name)
+            # Everyone hears of it in the next inbox and may change course: commitments end
+            # with this tick (applied once this tick's fresh reports are in).
+            self.membership_changed_at = self.world.tick
             self.event("robot-lost", name, f"{name} left the swarm (liveliness token gone)")
 
     def _sender(self, key: str, payload_robot: str, kind: str) -> str | None:
@@ -262,27 +281,46 @@ class Medium:
         while not self.stopping:
             tick = self.world.tick
             live = [rid for rid in self.world.ids if rid in self.alive_robots]
-            self.bus.put(self.keys.truth, codec.encode_truth(tick, self.world.ids, self.roles, self.world.truth()))
             sent = time.perf_counter()
+            with self._lock:
+                self.needed = {rid for rid in live if self.commit_until.get(rid, -1) < tick}
             for rid in live:
-                self.bus.put(self.keys.rx(rid), codec.encode_inbox(inboxes[rid]))
-            reports = self._collect(tick)
-            if reports is None:
+                queue = self.pending.setdefault(rid, [])
+                queue.append(inboxes[rid])
+                if rid in self.needed:
+                    payload = codec.encode_inbox(queue[0]) if len(queue) == 1 else codec.encode_inboxes(queue)
+                    self.bus.put(self.keys.rx(rid), payload)
+                    queue.clear()
+            fresh = self._collect(tick)
+            if fresh is None:
                 break
             latencies.append(time.perf_counter() - sent)
-            for rid, report in reports.items():
+            fixes_before = dict(self.fixes)
+            for rid, report in fresh.items():
+                self.standing[rid] = report
+                self.commit_until[rid] = report.standing_until
                 if rid in self.agents:
                     self.fixes[rid] = report.fixes
                     if report.done:
                         self.done.add(rid)
             with self._lock:
+                if self.membership_changed_at is not None:
+                    for rid in self.commit_until:
+                        self.commit_until[rid] = min(self.commit_until[rid], self.membership_changed_at)
+                    self.membership_changed_at = None
+            reports = {rid: self.standing[rid] for rid in self.world.ids if rid in self.alive_robots}
+            # Truth every TRUTH_EVERY ticks and at every tick a fix was made (fixes come with fresh
+            # reports), so every fix can be scored without flooding the recorder and launcher.
+            fixed = any(rid in self.agents and report.fixes > fixes_before.get(rid, 0) for rid, report in fresh.items())
+            if fixed or tick % TRUTH_EVERY == 0 or self._finishing(tick):
+                self.bus.put(self.keys.truth, codec.encode_truth(tick, self.world.ids, self.roles, self.world.truth()))
+            with self._lock:
                 self.answers.pop(tick, None)
-            live_agents = self.agents & self.alive_robots
-            if live_agents <= self.done:
+            if self._finishing(tick):
+                live_agents = self.agents & self.alive_robots
                 detail = "every agent is done" if live_agents else "no agent left"
-                break
-            if tick + 1 >= self.scenario.max_ticks:
-                detail = f"max_ticks {self.scenario.max_ticks} reached"
+                if tick + 1 >= self.scenario.max_ticks and not live_agents <= self.done:
+                    detail = f"max_ticks {self.scenario.max_ticks} reached"
                 break
             inboxes = self.world.step(reports)
             if self.realtime:
@@ -308,18 +346,23 @@ class Medium:
                 self.handle(item)
         return EXIT_OK
 
+    def _finishing(self, tick: int) -> bool:
+        """Whether the run ends with ``tick``: every live agent done, or ``max_ticks``."""
+        return (self.agents & self.alive_robots) <= self.done or tick + 1 >= self.scenario.max_ticks
+
     def _may_exit(self) -> bool:
         if self.signalled or not self.stopping:
             return self.signalled
         return not self.hosts_router or not (self.alive_robots or self.alive_services - {"medium", "launcher"})
 
     def _collect(self, tick: int) -> dict[str, Report] | None:
-        """Block until every live robot answered ``tick``; None when stopping."""
+        """Block until every robot due to answer ``tick`` did; its fresh reports (None when
+        stopping)."""
         while not self.stopping:
             with self._lock:
                 answers = self.answers.setdefault(tick, _TickAnswers())
-                if self.alive_robots <= answers.completed:
-                    return {rid: answers.report(rid) for rid in self.world.ids if rid in self.alive_robots}
+                if self.needed <= answers.completed:
+                    return {rid: answers.report(rid) for rid in self.world.ids if rid in self.needed}
             item = self.mailbox.take(0.5)
             if item is not None:
                 self.handle(item)

@@ -327,7 +327,8 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
                     elif kind == "status":
                         recorder.status(codec.decode_status(payload))
                     elif kind == "rx":
-                        recorder.rx(keys.parse(item[2])[1], codec.decode_inbox(payload))
+                        for inbox in codec.decode_inboxes(payload):  # a batch when it had committed
+                            recorder.rx(keys.parse(item[2])[1], inbox)
                 except (codec.CodecError, KeyExprError) as exc:
                     counts["rejected"] += 1
                     log.warning("rejected %s payload: %s", kind, exc)

@@ -96,26 +96,31 @@ def _name_list(data: dict, name: str) -> tuple[str, ...]:
 # --- Inbox ---------------------------------------------------------------------------------
 
 
-def encode_inbox(inbox: Inbox) -> bytes:
+def _inbox_body(inbox: Inbox) -> dict:
     readings = np.ascontiguousarray(inbox.readings, dtype="<f8")
-    return _pack(
-        "inbox",
-        {
-            "tick": inbox.tick,
-            "ch": inbox.channel,
-            "src": [list(s) for s in inbox.sources],
-            "rd": readings.tobytes(),
-            "shape": list(readings.shape),
-            "coords": {r: list(c) for r, c in inbox.coordinates.items()},
-            "ranges": {r: list(c) for r, c in inbox.ranges.items()},
-            "odo": list(inbox.odometry),
-            "lost": list(inbox.lost),
-        },
-    )
+    return {
+        "tick": inbox.tick,
+        "ch": inbox.channel,
+        "src": [list(s) for s in inbox.sources],
+        "rd": readings.tobytes(),
+        "shape": list(readings.shape),
+        "coords": {r: list(c) for r, c in inbox.coordinates.items()},
+        "ranges": {r: list(c) for r, c in inbox.ranges.items()},
+        "odo": list(inbox.odometry),
+        "lost": list(inbox.lost),
+    }
 
 
-def decode_inbox(payload: bytes) -> Inbox:
-    d = unpack(payload, "inbox")
+def encode_inbox(inbox: Inbox) -> bytes:
+    return _pack("inbox", _inbox_body(inbox))
+
+
+def encode_inboxes(inboxes: list[Inbox]) -> bytes:
+    """Several consecutive inboxes of one robot in one message (the ticks it committed to)."""
+    return _pack("inboxes", {"items": [_inbox_body(i) for i in inboxes]})
+
+
+def _inbox_from(d: dict) -> Inbox:
     readings = _array(d, "rd", "shape")
     sources = []
     for entry in _field(d, "src", list):
@@ -138,6 +143,24 @@ def decode_inbox(payload: bytes) -> Inbox:
     )
 
 
+def decode_inbox(payload: bytes) -> Inbox:
+    return _inbox_from(unpack(payload, "inbox"))
+
+
+def decode_inboxes(payload: bytes) -> list[Inbox]:
+    """The inboxes of an ``inbox`` or ``inboxes`` payload, in tick order."""
+    d = unpack(payload, ("inbox", "inboxes"))
+    if d["k"] == "inbox":
+        return [_inbox_from(d)]
+    items = _field(d, "items", list)
+    if not items or not all(isinstance(item, dict) for item in items):
+        raise CodecError("field", "items: expected inbox maps")
+    inboxes = [_inbox_from(item) for item in items]
+    if any(b.tick != a.tick + 1 for a, b in zip(inboxes, inboxes[1:])):
+        raise CodecError("field", "items: ticks are not consecutive")
+    return inboxes
+
+
 # --- Report and Burst ----------------------------------------------------------------------
 
 
@@ -152,6 +175,7 @@ def encode_report(report: Report) -> bytes:
             "cmd": list(report.command),
             "fixes": report.fixes,
             "done": report.done,
+            "until": report.until,
         },
     )
 
@@ -166,6 +190,7 @@ def decode_report(payload: bytes) -> tuple[Report, int]:
         command=_floats(d.get("cmd"), "cmd", 2),
         fixes=_field(d, "fixes", int),
         done=_field(d, "done", bool),
+        until=_field(d, "until", int),
     )
     bursts = _field(d, "bursts", int)
     if bursts < 0:

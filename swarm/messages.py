@@ -44,7 +44,11 @@ class Report:
     """A robot's answer for tick ``tick``: its actions during that tick.
 
     ``command`` is ``(v, omega)`` in m/s and rad/s; ``fixes`` counts the fixes it has made;
-    ``done`` says it has finished its protocol.
+    ``done`` says it has finished its protocol. ``until`` is a commitment: the same channel,
+    bursts and command stand for every tick up to and including ``until`` (a beacon serving,
+    an agent averaging packets it knows cannot complete sooner, or driving a straight segment).
+    The medium then needs no report from it before ``until + 1`` and sends it the inboxes of
+    those ticks in one batch; a change of membership cancels every commitment.
     """
 
     robot: str
@@ -54,6 +58,20 @@ class Report:
     command: tuple[float, float] = (0.0, 0.0)
     fixes: int = 0
     done: bool = False
+    until: int = -1
+
+    @property
+    def standing_until(self) -> int:
+        """The last tick this report covers (at least its own)."""
+        return max(self.until, self.tick)
+
+    def acts_as(self, other: "Report") -> bool:
+        """True when this report does on air and on the ground what ``other`` does."""
+        return (self.channel, self.bursts, self.command) == (other.channel, other.bursts, other.command)
+
+
+#: ``Report.until`` of a report that stands until something changes the swarm.
+FOREVER = 2**62
 
 
 class Source(NamedTuple):

@@ -75,6 +75,7 @@ def run_robot(
             return EXIT_NO_SPEC
         program = make_program(spec)
         expected_tick = [0]
+        standing: list = [None]  # its last report sent, whose commitment the medium relies on
 
         def on_inbox(_key: str, payload: bytes) -> None:
             # Runs on Zenoh's thread: one tick's work without waking the main thread. A bug in
@@ -87,23 +88,31 @@ def run_robot(
 
         def handle_inbox(payload: bytes) -> None:
             try:
-                inbox = codec.decode_inbox(payload)
+                inboxes = codec.decode_inboxes(payload)
             except codec.CodecError as exc:
                 rejections.reject(exc.reason, str(exc))
                 return
-            if inbox.tick < expected_tick[0]:
-                rejections.reject("stale-tick", f"inbox of tick {inbox.tick} after {expected_tick[0] - 1}")
+            if inboxes[0].tick < expected_tick[0]:
+                rejections.reject("stale-tick", f"inbox of tick {inboxes[0].tick} after {expected_tick[0] - 1}")
                 return
-            expected_tick[0] = inbox.tick + 1
-            step = program.step(inbox)
-            for seq, burst in enumerate(step.report.bursts):
-                bus.put(keys.tx(burst.channel, robot_id), codec.encode_burst(robot_id, inbox.tick, seq, burst))
-            if step.pose is not None:
-                bus.put(keys.pose(robot_id), codec.encode_pose(step.pose))
-            for event_kind, text in step.events:
-                log.info("%s: %s", event_kind, text)
-                bus.put(keys.event(robot_id), codec.encode_event(inbox.tick, event_kind, robot_id, text))
-            bus.put(keys.report(robot_id), codec.encode_report(step.report))
+            expected_tick[0] = inboxes[-1].tick + 1
+            for inbox in inboxes:
+                step = program.step(inbox)
+                if step.pose is not None:
+                    bus.put(keys.pose(robot_id), codec.encode_pose(step.pose))
+                for event_kind, text in step.events:
+                    log.info("%s: %s", event_kind, text)
+                    bus.put(keys.event(robot_id), codec.encode_event(inbox.tick, event_kind, robot_id, text))
+                if inbox is not inboxes[-1]:
+                    # A tick it committed to: the medium already acted on its standing report.
+                    promise = standing[0]
+                    if promise is None or promise.standing_until < inbox.tick or not step.report.acts_as(promise):
+                        raise RuntimeError(f"the program broke its commitment at tick {inbox.tick}")
+                    continue
+                for seq, burst in enumerate(step.report.bursts):
+                    bus.put(keys.tx(burst.channel, robot_id), codec.encode_burst(robot_id, inbox.tick, seq, burst))
+                bus.put(keys.report(robot_id), codec.encode_report(step.report))
+                standing[0] = step.report
 
         bus.subscribe(keys.rx(robot_id), on_inbox)
         bus.subscribe(keys.control, lambda _k, p: mailbox.post("control", p))

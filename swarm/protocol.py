@@ -26,7 +26,7 @@ import numpy as np
 
 from .config import BEACON_ROLE_NAMES, Scenario, signal_model
 from .estimators import BEACON_ROLES, BeaconObservation, Fix, Measurement, get_estimator, surveyed
-from .messages import RADIO_OFF, Burst, Inbox, PoseReport, Report, RobotSpec
+from .messages import FOREVER, RADIO_OFF, Burst, Inbox, PoseReport, Report, RobotSpec
 from .rng import Stream, name_key
 from .survey import SurveyError, beacon_coordinates
 
@@ -113,6 +113,8 @@ class BeaconProgram:
         self.survey_failure: str | None = None
         #: Readings it could not use (NaN or infinite).
         self.rejected_readings = 0
+        per_tick = spec.beacons.packet_rate_hz * spec.dt_s
+        self._steady_rate = abs(per_tick - round(per_tick)) < 1e-9
         # A replacement knows roughly where it stands (``prior``, its dead-reckoned pose): it
         # locates itself precisely from the two remaining beacons before it announces anything.
         self.prior = None if prior is None else np.asarray(prior, dtype=float)
@@ -136,7 +138,11 @@ class BeaconProgram:
             channel = self._share(inbox)
         n = packets_in_tick(self.spec.beacons.packet_rate_hz, self.spec.dt_s, inbox.tick)
         burst = Burst(self.spec.channel, tuple(range(n)), "beacon", self.role, self.coordinates, self.ranges)
-        return Step(Report(self.spec.id, inbox.tick, channel, (burst,) if n else (), done=True), None, events)
+        # Serving at a whole number of packets per tick, it does the same thing every tick.
+        steady = self.phase == "serve" and self._steady_rate
+        report = Report(self.spec.id, inbox.tick, channel, (burst,) if n else (), done=True,
+                        until=FOREVER if steady else inbox.tick)
+        return Step(report, None, events)
 
     def _locate(self, inbox: Inbox) -> tuple[int, tuple[tuple[str, str], ...]]:
         """Average ``survey_packets`` of each remaining beacon, then solve for its own pose."""
@@ -260,6 +266,7 @@ class AgentProgram:
         self._key = name_key(spec.id)
         self._motion = Stream(spec.seed, "motion")
         self._chatter = Stream(spec.seed, "chatter")
+        self._last_command = (0.0, 0.0)
 
     @property
     def done(self) -> bool:
@@ -303,10 +310,26 @@ class AgentProgram:
         elif state.phase == "measure":
             channel = self.spec.beacon_channels[BEACON_ROLES[state.target]]
         report = Report(
-            self.spec.id, inbox.tick, channel, self._chatter_bursts(inbox.tick), command, state.fixes, self.done
+            self.spec.id, inbox.tick, channel, self._chatter_bursts(inbox.tick), command, state.fixes, self.done,
+            until=self._until(inbox.tick, moving=command != (0.0, 0.0)),
         )
         return Step(report, pose, events)
 
+    def _until(self, tick: int, moving: bool) -> int:
+        """The last tick this tick's actions are sure to stand for (see :class:`Report`)."""
+        state = self.state
+        if self.spec.chatter.enabled and self.spec.chatter.rate_hz > 0.0:
+            return tick  # chatter is random per tick
+        if moving:
+            # Still inside the segment just commanded: the same command for its remaining ticks.
+            return tick + state.plan[0][2] if state.plan and state.plan[0][:2] == self._last_command else tick
+        if state.phase == "done":
+            return FOREVER
+        # Measuring: the target beacon's count cannot reach K before this many more inboxes.
+        acc = state.accumulators[BEACON_ROLES[state.target]]
+        missing = self.spec.agent.packets_per_source - int(acc.count.min())
+        per_tick = max(1, math.ceil(self.spec.beacons.packet_rate_hz * self.spec.dt_s - 1e-9))
+        return tick + max(1, math.ceil(missing / per_tick)) - 1
     def _membership(self, lost: tuple[str, ...]) -> tuple[tuple[str, str], ...]:
         """Update the roster; on a lost beacon, run the election (module docstring)."""
         events = []
@@ -408,6 +431,7 @@ class AgentProgram:
             plan[0] = (v, omega, ticks - 1)
         if not plan:
             self.state.phase = "measure"
+        self._last_command = (v, omega)
         return (v, omega)
 
     def _chatter_bursts(self, tick: int) -> tuple[Burst, ...]:

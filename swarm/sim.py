@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 from .config import Scenario
 from .evaluate import FixRecord, score
+from .messages import Report
 from .protocol import AgentProgram, make_program, robot_spec
 from .world import World
 
@@ -36,19 +37,29 @@ def run_batch(scenario: Scenario) -> BatchResult:
     inboxes = world.initial_inboxes()
     records: list[FixRecord] = []
     events: list[dict] = []
+    standing: dict[str, Report] = {}  # commitments (Report.until) the medium would rely on
     for tick in range(scenario.max_ticks):
+        membership_changed = False
         for fault in (f for f in faults if f.tick == tick and f.target in programs):
             world.remove(fault.target)
             del programs[fault.target]
+            membership_changed = True
             events.append({"tick": tick, "kind": "robot-lost", "robot": fault.target, "text": f"{fault.action}ed"})
         truth = world.truth()
         reports = {}
         for rid, program in programs.items():
             step = program.step(inboxes[rid])
+            promise = standing.get(rid)
+            if promise is not None and promise.standing_until >= tick and not step.report.acts_as(promise):
+                raise RuntimeError(f"{rid} broke its commitment of tick {promise.tick} (until {promise.until}) at {tick}")
+            if promise is None or promise.standing_until < tick:
+                standing[rid] = step.report
             reports[rid] = step.report
             if step.pose is not None:
                 records.append(score(step.pose, truth[world.index[rid]], scenario.dt_s))
             events.extend({"tick": tick, "kind": kind, "robot": rid, "text": text} for kind, text in step.events)
+        if membership_changed:
+            standing.clear()  # as in the medium: a change of membership cancels every commitment
         if all(p.done for p in programs.values() if isinstance(p, AgentProgram)):
             return BatchResult(records, tick + 1, True, events)
         inboxes = world.step(reports)

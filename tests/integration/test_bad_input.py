@@ -15,7 +15,7 @@ pytestmark = pytest.mark.integration
 
 
 def test_bad_input_is_rejected_counted_and_changes_nothing(swarm_launch, bus_to):
-    overrides = ["agent.fixes=4"]
+    overrides = ["agent.fixes=20"]  # long enough (a few seconds) to still be running when hit
     run = swarm_launch(overrides=overrides)
     keys = Keys(run.run_id)
     run.wait_for_fixes(1)

@@ -55,7 +55,9 @@ def test_killing_beacon_b_hands_its_role_to_exactly_one_agent_and_keeps_the_fram
 
 def test_a_paused_beacon_is_dropped_after_its_lease_and_does_not_come_back_as_a_second_b(swarm_launch):
     faults = '[{tick = 1500, action = "pause", target = "B"}, {tick = 2000, action = "resume", target = "B"}]'
-    run = swarm_launch("failover", overrides=[f"faults={faults}"])
+    # Paced (2x real time): a lease is wall time, and a hung beacon that committed to serving
+    # is only noticed by its lease.
+    run = swarm_launch("failover", overrides=[f"faults={faults}"], realtime=2.0)
     assert run.wait_finished(timeout_s=180)
     run.stop()
     summary = run.summary

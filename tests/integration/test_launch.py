@@ -45,7 +45,9 @@ def test_default_run_records_everything_and_matches_the_batch_simulator(swarm_la
     for agent in agents:
         mine = [f for f in summary["fixes"] if f["robot"] == agent]
         assert session.rows(f"/world/robots/{agent}/estimate") == len(mine)
-        assert session.rows(f"/world/robots/{agent}/truth") == summary["ticks"]
+        # Truth every 10 ticks, at every fix and at the last tick (services/medium.py TRUTH_EVERY).
+        truth_ticks = set(range(0, summary["ticks"], 10)) | {f["tick"] for f in summary["fixes"]} | {summary["ticks"] - 1}
+        assert session.ticks(f"/world/robots/{agent}/truth") == sorted(truth_ticks)
         errors = session.column(f"/metrics/error/{agent}", "Scalars:scalars")
         assert np.allclose(np.ravel(errors), [f["error_m"] for f in mine], rtol=0, atol=1e-12)
         assert session.ticks(f"/metrics/error/{agent}") == [f["tick"] for f in mine]

@@ -14,8 +14,8 @@ from swarm.protocol import robot_spec
 
 # Golden payloads of schema version 1. A change here is a wire-format change: bump VERSION.
 GOLDEN_REPORT = bytes.fromhex(
-    "89a17601a16ba67265706f7274a5726f626f74a27231a47469636b0ca2636802a662757273747301a3636d6492cb3fe0"
-    "000000000000cbbfd0000000000000a5666978657303a4646f6e65c2"
+    "8aa17601a16ba67265706f7274a5726f626f74a27231a47469636b0ca2636802a662757273747301a3636d6492cb3fe0"
+    "000000000000cbbfd0000000000000a5666978657303a4646f6e65c2a5756e74696cff"
 )
 GOLDEN_BURST = bytes.fromhex(
     "8ba17601a16ba27478a5726f626f74a142a47469636b07a373657100a2636802a5736c6f747393000102a46b696e64a6"
@@ -39,6 +39,7 @@ def test_report_golden_bytes():
     report = Report("r1", 12, 2, (Burst(2, (0, 1), "chatter"),), (0.5, -0.25), 3, False)
     assert codec.encode_report(report) == GOLDEN_REPORT
     decoded, bursts = codec.decode_report(GOLDEN_REPORT)
+    assert decoded.until == -1
     assert bursts == 1
     assert (decoded.robot, decoded.tick, decoded.channel, decoded.command, decoded.fixes, decoded.done) == (
         "r1", 12, 2, (0.5, -0.25), 3, False)
@@ -62,6 +63,15 @@ def test_pose_golden_bytes():
     assert codec.encode_pose(pose) == GOLDEN_POSE
     decoded = codec.decode_pose(GOLDEN_POSE)
     assert decoded.fix.position.tolist() == [1.0, 2.0, 0.0] and decoded.fix.heading == 0.5
+
+
+def test_a_batch_of_inboxes_comes_back_in_tick_order_and_gaps_are_refused():
+    batch = [Inbox(7, 1, (Source("A", "A", 1),), np.array([[0.5, 0.25]])), Inbox(8), Inbox(9, lost=("B",))]
+    back = codec.decode_inboxes(codec.encode_inboxes(batch))
+    assert [i.tick for i in back] == [7, 8, 9] and back[2].lost == ("B",) and back[0].readings.tolist() == [[0.5, 0.25]]
+    assert [i.tick for i in codec.decode_inboxes(GOLDEN_INBOX)] == [5]  # a single inbox is a batch of one
+    with pytest.raises(codec.CodecError, match="consecutive"):
+        codec.decode_inboxes(codec.encode_inboxes([Inbox(7), Inbox(9)]))
 
 
 def test_control_golden_bytes():
@@ -130,7 +140,7 @@ def test_a_fix_that_claims_success_without_a_finite_pose_is_rejected():
 
 
 DECODERS = [
-    codec.decode_inbox, codec.decode_report, codec.decode_burst, codec.decode_pose, codec.decode_truth,
+    codec.decode_inbox, codec.decode_inboxes, codec.decode_report, codec.decode_burst, codec.decode_pose, codec.decode_truth,
     codec.decode_spec, codec.decode_status, codec.decode_event, codec.decode_control,
 ]
 

@@ -91,3 +91,30 @@ def test_static_agents_do_not_move_and_line_agents_move_straight():
         moved = pose[:2] - np.array(start[rid].position[:2])
         assert np.isclose(np.linalg.norm(moved), 1.0)  # two 0.5 m steps after fixes 1 and 2
         assert np.allclose(moved / np.linalg.norm(moved), [math.cos(heading), math.sin(heading)])
+
+
+def test_commitments_are_kept_and_tight():
+    scenario = load_scenario(overrides=["agent.fixes=3"])
+    _, _, log = drive(scenario, 900)
+    by_robot = {}
+    for tick, rid, report, _ in log:
+        by_robot.setdefault(rid, []).append(report)
+    for rid, reports in by_robot.items():
+        promise = None
+        for report in reports:
+            if promise is not None and promise.standing_until >= report.tick:
+                assert report.acts_as(promise), (rid, report.tick, promise)
+            else:
+                promise = report
+    agent = by_robot["r1"]
+    # K = 100 at 10 packets a tick: the first report cannot change before tick 10.
+    assert agent[0].until == 9 and agent[10].channel != agent[9].channel
+    assert all(r.until >= 2**40 for r in by_robot["A"])  # a beacon serving commits for good
+    moving = [r for r in agent if r.command != (0.0, 0.0)]
+    assert moving and max(r.until - r.tick for r in moving) > 10  # a whole segment at once
+
+
+def test_chatter_commits_to_nothing():
+    scenario = load_scenario(overrides=["chatter.enabled=true", "agent.fixes=2"])
+    _, _, log = drive(scenario, 100)
+    assert all(r.until <= r.tick for _, rid, r, _ in log if rid.startswith("r"))
