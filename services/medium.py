@@ -33,6 +33,8 @@ EXIT_OK, EXIT_START_TIMEOUT, EXIT_BUS, EXIT_SIGNAL = 0, 2, 6, 0
 STATUS_INTERVAL_S = 0.25
 #: Publish the truth every this many ticks (and at every tick with a fix, and the last one).
 TRUTH_EVERY = 10
+#: A robot under a long commitment gets its inboxes at least every this many ticks.
+MAX_BATCH = 100
 
 
 @dataclass
@@ -290,6 +292,9 @@ class Medium:
                 if rid in self.needed:
                     payload = codec.encode_inbox(queue[0]) if len(queue) == 1 else codec.encode_inboxes(queue)
                     self.bus.put(self.keys.rx(rid), payload)
+                    queue.clear()
+                elif len(queue) >= MAX_BATCH:  # a long commitment, delivered in parts
+                    self.bus.put(self.keys.rx(rid), codec.encode_inboxes(queue, answer=False))
                     queue.clear()
             fresh = self._collect(tick)
             if fresh is None:

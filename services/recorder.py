@@ -327,7 +327,7 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
                     elif kind == "status":
                         recorder.status(codec.decode_status(payload))
                     elif kind == "rx":
-                        for inbox in codec.decode_inboxes(payload):  # a batch when it had committed
+                        for inbox in codec.decode_inboxes(payload)[0]:  # a batch when it had committed
                             recorder.rx(keys.parse(item[2])[1], inbox)
                 except (codec.CodecError, KeyExprError) as exc:
                     counts["rejected"] += 1

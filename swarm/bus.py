@@ -53,13 +53,17 @@ class BusConfig:
     extra: tuple[tuple[str, str], ...] = field(default=())
 
     def zenoh_config(self) -> zenoh.Config:
-        """The Zenoh configuration: no multicast scouting, so runs only meet through routers."""
+        """The Zenoh configuration: no multicast scouting, so runs only meet through routers;
+        no shared memory."""
         config = zenoh.Config()
         config.insert_json5("mode", json.dumps(self.mode))
         config.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         if self.listen:
             config.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         config.insert_json5("scouting/multicast/enabled", "false")
+        # Zenoh maps a 16 MiB shared-memory pool into every process that sends large samples
+        # (inbox batches) on one host; a lockstep swarm gains nothing from it.
+        config.insert_json5("transport/shared_memory/enabled", "false")
         if self.mode == "client":
             config.insert_json5("connect/timeout_ms", str(self.connect_timeout_ms))
             config.insert_json5("connect/exit_on_failure", "true")

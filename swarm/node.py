@@ -88,7 +88,7 @@ def run_robot(
 
         def handle_inbox(payload: bytes) -> None:
             try:
-                inboxes = codec.decode_inboxes(payload)
+                inboxes, answer = codec.decode_inboxes(payload)
             except codec.CodecError as exc:
                 rejections.reject(exc.reason, str(exc))
                 return
@@ -103,7 +103,7 @@ def run_robot(
                 for event_kind, text in step.events:
                     log.info("%s: %s", event_kind, text)
                     bus.put(keys.event(robot_id), codec.encode_event(inbox.tick, event_kind, robot_id, text))
-                if inbox is not inboxes[-1]:
+                if inbox is not inboxes[-1] or not answer:
                     # A tick it committed to: the medium already acted on its standing report.
                     promise = standing[0]
                     if promise is None or promise.standing_until < inbox.tick or not step.report.acts_as(promise):
