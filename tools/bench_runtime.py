@@ -201,6 +201,7 @@ def bench(ns, transport: str = "embedded", workdir: Path | None = None, out=sys.
                  measure_null(n, ticks, "naive", workdir)]
         runtime, null, naive = group
         runtime["ratio_to_null"] = runtime["ticks_per_s"] / null["ticks_per_s"]
+        runtime["ratio_to_naive"] = runtime["ticks_per_s"] / naive["ticks_per_s"]
         null["ratio_to_naive"] = null["ticks_per_s"] / naive["ticks_per_s"]
         rows += group
         for row in group:
@@ -209,20 +210,20 @@ def bench(ns, transport: str = "embedded", workdir: Path | None = None, out=sys.
 
 
 HEADER = (f"{'N':>4} {'pattern':<8} {'ticks/s':>8} {'RTF':>5} {'p50 ms':>7} {'p99 ms':>7} {'CPU us/rt':>9} "
-          f"{'RSS MiB':>7} {'ratio':>14}")
+          f"{'RSS MiB':>7} {'ratios':>28}")
 
 
 def format_row(row: dict) -> str:
     ratio = ""
     if "ratio_to_null" in row:
-        ratio = f"{row['ratio_to_null']:.2f} x null"
+        ratio = f"{row['ratio_to_null']:.2f} x null, {row['ratio_to_naive']:.2f} x naive"
     elif "ratio_to_naive" in row:
         ratio = f"{row['ratio_to_naive']:.2f} x naive"
     extra = ""
     if row["pattern"] == "runtime":
         extra = f"  (medium {row['rss_mib_medium']:.0f} MiB, recorder {row['rss_mib_recorder']:.0f} MiB)"
     return (f"{row['n']:>4} {row['pattern']:<8} {row['ticks_per_s']:>8.0f} {row['rtf']:>5.2f} {row['p50_ms']:>7.2f} "
-            f"{row['p99_ms']:>7.2f} {1e6 * row['cpu_s_per_robot_tick']:>9.0f} {row['rss_mib_robot']:>7.1f} {ratio:>14}{extra}")
+            f"{row['p99_ms']:>7.2f} {1e6 * row['cpu_s_per_robot_tick']:>9.0f} {row['rss_mib_robot']:>7.1f} {ratio:>28}{extra}")
 
 
 def main(argv: list[str] | None = None) -> int:
