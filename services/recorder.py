@@ -37,6 +37,7 @@ All positions are in the beacons' global frame (A at the origin, B on +x).
 
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
@@ -48,13 +49,16 @@ from swarm.bus import Bus, BusConfig, BusError
 from swarm.evaluate import FixRecord, FixScorer
 from swarm.keys import KeyExprError, Keys
 from swarm.messages import RADIO_OFF, Inbox
-from swarm.process import Mailbox, setup_logging, stop_on_signals
+from swarm.process import Mailbox, arm_watchdog, setup_logging, stop_on_signals
 
 APP_ID = "rssi-swarm"
+#: After the file is final, a recorder streaming to a viewer waits at most this long to exit.
+VIEWER_GRACE_S = 1.0
 EXIT_OK, EXIT_BUS = 0, 6
 ARROW_M = 0.3
-#: Keep every this many ticks of a robot's path in its trail.
+#: Keep every this many ticks of a robot's path in its trail, and that many points at most.
 TRAIL_EVERY = 5
+TRAIL_POINTS = 400
 #: True poses are buffered and sent as columns every this many ticks (and at the end).
 TRUTH_BATCH_TICKS = 50
 #: On shutdown, wait at most this long for fixes the medium counted but that have not arrived
@@ -178,7 +182,9 @@ class Recorder:
             self._truth_ticks.setdefault(rid, []).append(tick)
             self._truth_poses.setdefault(rid, []).append(pose)
             if tick % TRAIL_EVERY == 0:
-                self.trails.setdefault(rid, []).append([float(v) for v in pose[:3]])
+                trail = self.trails.setdefault(rid, [])
+                trail.append([float(v) for v in pose[:3]])
+                del trail[:-TRAIL_POINTS]
         if tick - self._truth_flushed >= TRUTH_BATCH_TICKS:
             self.flush_truth()
         for record in self.scorer.add_truth(tick, ids, poses):
@@ -241,7 +247,7 @@ class Recorder:
         if record.covariance is not None:
             half, quat = covariance_ellipse(np.array(record.covariance))
             self.rec.log(f"{base}/uncertainty", rr.Ellipsoids3D(centers=[record.estimate], half_sizes=[half], quaternions=[quat]))
-        trail = self.trails.get(record.robot, []) + [list(record.truth)]
+        trail = self.trails.get(record.robot, [])[-TRAIL_POINTS:] + [list(record.truth)]
         self.rec.log(f"{base}/trail", rr.LineStrips3D([trail]))
 
     def event(self, event: dict) -> None:
@@ -261,12 +267,33 @@ class Recorder:
         return self.finished and all(self.scorer.scored(r) >= n for r, n in self.expected.items())
 
 
-def open_recording(run: str, output: str, viewer_urls: list[str] = ()) -> rr.RecordingStream:
-    """The recording of run ``run``: written to ``output``, streamed to ``viewer_urls``.
+class Streams:
+    """The same log calls to several recording streams (the file, and live viewers)."""
 
-    Finish it with ``flush()`` and ``disconnect()``, which finalize the file."""
+    def __init__(self, streams: list[rr.RecordingStream]) -> None:
+        self.streams = streams
+
+    def __getattr__(self, name: str):
+        def call(*args, **kwargs):
+            for stream in self.streams:
+                getattr(stream, name)(*args, **kwargs)
+
+        return call
+
+
+def open_recording(run: str, output: str) -> rr.RecordingStream:
+    """The recording of run ``run``, written to ``output``; ``flush()`` and ``disconnect()``
+    finalize the file."""
     rec = rr.RecordingStream(APP_ID, recording_id=run)
-    rec.set_sinks(rr.FileSink(output), *[rr.GrpcSink(url) for url in viewer_urls])
+    rec.set_sinks(rr.FileSink(output))
+    return rec
+
+
+def open_viewer_stream(run: str, url: str) -> rr.RecordingStream:
+    """The same recording streamed live to a viewer: a stream of its own, so that a viewer that
+    is slow or gone can never hold up finalizing the file."""
+    rec = rr.RecordingStream(APP_ID, recording_id=run)
+    rec.set_sinks(rr.GrpcSink(url))
     return rec
 
 
@@ -276,8 +303,12 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
     keys = Keys(run)
     mailbox = Mailbox()
     stop_on_signals(mailbox)
-    rec = open_recording(run, output, viewer_urls)
-    recorder = Recorder(rec, dt_s)
+    rec = open_recording(run, output)
+    streams = Streams([rec])
+    for url in viewer_urls:
+        # Connecting blocks (5 s for a viewer that is not there): never on the recording's path.
+        threading.Thread(target=lambda u=url: streams.streams.append(open_viewer_stream(run, u)), daemon=True).start()
+    recorder = Recorder(streams if viewer_urls else rec, dt_s)
     try:
         bus = Bus(bus_config)
     except BusError as exc:
@@ -343,7 +374,11 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
         recorder.flush_truth()
         rec.flush()
         rec.disconnect()
+        for viewer in streams.streams[1:]:
+            viewer.flush(timeout_sec=0.0)  # start sending what is left; never wait on a viewer
     log.info("wrote %s (%d fixes)", output, len(recorder.scorer.records))
+    if viewer_urls:
+        arm_watchdog(VIEWER_GRACE_S, code=EXIT_OK)  # the file is final: leave even if a viewer lingers
     return EXIT_OK
 
 

@@ -83,6 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summary", default=None, help="write the run's summary JSON here")
     p.add_argument("--realtime", type=float, default=None, metavar="FACTOR", help="pace sim time to FACTOR x wall time")
     p.add_argument("--connect-viewer", default=None, metavar="URL", help="also stream to a Rerun viewer at URL")
+    p.add_argument("--viewer", action="store_true",
+                   help="open a live Rerun viewer (where a display exists; else say how to connect one)")
     p.add_argument("--transport", choices=("router", "embedded"), default="router",
                    help="a separate router process (default), or the medium hosting the router")
     p.add_argument("--hosts", default=None, metavar="HOSTS.toml",
@@ -135,8 +137,13 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "launch":
             from .launcher import launch
 
+            viewer_url = args.connect_viewer
+            if args.viewer and viewer_url is None:
+                from .launcher import spawn_viewer
+
+                viewer_url = spawn_viewer()
             return launch(args.scenario, tuple(args.overrides), args.record, args.summary, args.realtime,
-                          args.connect_viewer, args.transport, args.hosts)
+                          viewer_url, args.transport, args.hosts)
         if args.command == "batch":
             return _batch(args)
         if args.command == "router":

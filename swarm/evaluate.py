@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -110,10 +111,11 @@ class FixScorer:
     until the truth of their tick is in. Truth is kept for the last ``history`` ticks.
     """
 
-    def __init__(self, dt_s: float, history: int = 100_000) -> None:
+    def __init__(self, dt_s: float, history: int = 5_000) -> None:
         self.dt_s = dt_s
         self.history = history
         self._truth: dict[int, dict[str, np.ndarray]] = {}
+        self._ticks: deque[int] = deque()  # the ticks in _truth, oldest first
         self._pending: list[PoseReport] = []
         self.records: list[FixRecord] = []
         self.unscorable = 0
@@ -121,8 +123,9 @@ class FixScorer:
     def add_truth(self, tick: int, ids: tuple[str, ...], poses: np.ndarray) -> list[FixRecord]:
         """Store a tick's truth; returns the fixes that can now be scored."""
         self._truth[tick] = dict(zip(ids, np.asarray(poses, dtype=float)))
-        for old in [t for t in self._truth if t <= tick - self.history]:
-            del self._truth[old]
+        self._ticks.append(tick)
+        while self._ticks and self._ticks[0] <= tick - self.history:
+            self._truth.pop(self._ticks.popleft(), None)
         waiting, self._pending = self._pending, []
         return [r for p in waiting for r in self.add_pose(p)]
 

@@ -448,6 +448,23 @@ class Launcher:
         return summary
 
 
+def spawn_viewer(out=sys.stdout) -> str | None:
+    """Start a Rerun viewer where there is a display and return the URL to stream to; where
+    there is none, say how to watch from elsewhere and return None (never wait for a window).
+    """
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        print("swarm: no display here, so no viewer: run `rerun` where you have one and add "
+              "--connect-viewer rerun+http://HOST:9876/proxy (or open the .rrd afterwards)", file=out)
+        return None
+    port = free_port()
+    rerun = Path(sys.executable).with_name("rerun")
+    subprocess.Popen([str(rerun), "--port", str(port)], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                     stderr=subprocess.DEVNULL, start_new_session=True)  # the viewer outlives the run
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    print(f"swarm: streaming to a Rerun viewer at {url}", file=out)
+    return url
+
+
 def print_progress(launcher: Launcher, stream=sys.stderr, _state={"last": 0.0}) -> None:
     """One progress line: fixes done / expected and the tick, redrawn on a terminal."""
     now = time.monotonic()

@@ -1,0 +1,79 @@
+"""Soak run: a swarm of N robot processes for many ticks; memory must stay flat, no tick lost.
+
+Runs 3 beacons + N - 3 agents (random moves, the paper protocol, fixes enough to outlast the
+run) for ``--ticks`` ticks, samples every process's RSS once the swarm is up and again at the
+end, and checks the medium ran every tick (lockstep: a lost tick would stall or skip it) and
+every fix of every agent was scored. Prints a line per process and the verdict.
+
+    python tools/soak.py [--n 16] [--ticks 20000] [--json PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from bench_runtime import rss_mib, scenario_toml  # noqa: E402
+from swarm.launcher import Launcher  # noqa: E402
+
+#: RSS may grow by at most this fraction (plus a MiB of slack) between start and end to count as flat.
+FLAT = 0.05
+
+
+def soak(n: int, ticks: int, workdir: Path) -> dict:
+    path = workdir / f"soak-{n}.toml"
+    path.write_text(scenario_toml(n, ticks).replace('mode = "static"', 'mode = "random"'))
+    launcher = Launcher(path, record=workdir / "soak.rrd", transport="embedded", log_dir=workdir / "logs")
+    try:
+        launcher.start(timeout_s=120)
+        pids = {name: child.popen.pid for name, child in launcher.children.items()}
+        time.sleep(1.0)  # let every process reach its steady state before the first sample
+        start = {name: rss_mib(pid) for name, pid in pids.items()}
+        ok = launcher.wait_finished(timeout_s=3600)
+        end = {name: rss_mib(pid) for name, pid in pids.items()}
+    finally:
+        code = launcher.stop()
+    summary = launcher.summary()
+    timing = summary["timing"]
+    counted = launcher.progress.fixes
+    scored = {rid: launcher.scorer.scored(rid) for rid in counted}
+    rows = [{"process": name, "rss_start_mib": start[name], "rss_end_mib": end[name],
+             "flat": end[name] <= start[name] * (1 + FLAT) + 1.0} for name in pids]
+    return {
+        "n": n, "ticks_requested": ticks, "ticks_run": timing.get("ticks"), "wall_s": timing.get("wall_s"),
+        "ticks_per_s": timing.get("ticks_per_s"), "finished": ok and summary["state"] == "finished",
+        "exit_code": code, "fixes_counted": sum(counted.values()), "fixes_scored": sum(scored.values()),
+        "rejections": summary["rejections"], "processes": rows,
+        "memory_flat": all(r["flat"] for r in rows),
+        "no_tick_lost": timing.get("ticks") == ticks and scored == counted,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--n", type=int, default=16)
+    parser.add_argument("--ticks", type=int, default=20_000)
+    parser.add_argument("--json", default=None)
+    args = parser.parse_args(argv)
+    result = soak(args.n, args.ticks, Path(tempfile.mkdtemp(prefix="soak-")))
+    for row in result["processes"]:
+        print(f"{row['process']:<10} RSS {row['rss_start_mib']:6.1f} -> {row['rss_end_mib']:6.1f} MiB"
+              f"{'' if row['flat'] else '  GREW'}")
+    print(f"soak: {result['n']} robots, {result['ticks_run']}/{result['ticks_requested']} ticks in "
+          f"{result['wall_s']:.0f} s ({result['ticks_per_s']:.0f} ticks/s); fixes scored "
+          f"{result['fixes_scored']}/{result['fixes_counted']}; rejections {result['rejections'] or 'none'}; "
+          f"memory {'flat' if result['memory_flat'] else 'GREW'}; {'no tick lost' if result['no_tick_lost'] else 'TICKS LOST'}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2))
+    return 0 if result["memory_flat"] and result["no_tick_lost"] and result["finished"] else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
