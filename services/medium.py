@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from swarm import codec
-from swarm.bus import Bus, BusConfig, BusError
+from swarm.bus import Bus, BusConfig, open_bus
 from swarm.config import Scenario
 from swarm.keys import Keys, KeyExprError
 from swarm.messages import Burst, Inbox, Report
@@ -383,11 +383,8 @@ def run_medium(
     start_timeout_s: float = 60.0,
 ) -> int:
     """Run the medium of ``scenario`` for run ``run``; returns the exit code."""
-    log = setup_logging("medium")
-    try:
-        bus = Bus(bus_config)
-    except BusError as exc:
-        log.error("%s", exc)
+    bus = open_bus(bus_config, setup_logging("medium"))
+    if bus is None:
         return EXIT_BUS
     with bus:
         medium = Medium(scenario, run, bus, wait_for, realtime)

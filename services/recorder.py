@@ -45,7 +45,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from swarm import codec
-from swarm.bus import Bus, BusConfig, BusError
+from swarm.bus import BusConfig, open_bus
 from swarm.evaluate import FixRecord, FixScorer
 from swarm.keys import KeyExprError, Keys
 from swarm.messages import RADIO_OFF, Inbox
@@ -309,10 +309,8 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
         # Connecting blocks (5 s for a viewer that is not there): never on the recording's path.
         threading.Thread(target=lambda u=url: streams.streams.append(open_viewer_stream(run, u)), daemon=True).start()
     recorder = Recorder(streams if viewer_urls else rec, dt_s)
-    try:
-        bus = Bus(bus_config)
-    except BusError as exc:
-        log.error("%s", exc)
+    bus = open_bus(bus_config, log)
+    if bus is None:
         return EXIT_BUS
     counts = {"rejected": 0}
     try:

@@ -86,6 +86,15 @@ class BusError(RuntimeError):
     """The bus could not be opened (no router at the endpoint, bad configuration)."""
 
 
+def open_bus(config: "BusConfig", log) -> "Bus | None":
+    """A Bus, or None after logging why it could not be opened (the caller exits with a code)."""
+    try:
+        return Bus(config)
+    except BusError as exc:
+        log.error("%s", exc)
+        return None
+
+
 class Bus:
     """One process's Zenoh session with the few operations the swarm uses.
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 
 from . import codec
-from .bus import Bus, BusConfig, BusError
+from .bus import Bus, BusConfig, open_bus
 from .keys import Keys
 from .process import Mailbox, Rejections, setup_logging, stop_on_signals
 from .protocol import make_program
@@ -54,10 +54,8 @@ def run_robot(
     mailbox = Mailbox()
     stop_on_signals(mailbox)
     rejections = Rejections(log)
-    try:
-        bus = Bus(bus_config)
-    except BusError as exc:
-        log.error("%s", exc)
+    bus = open_bus(bus_config, log)
+    if bus is None:
         return EXIT_BUS
     with bus:
         bus.watch_liveliness(keys.alive("service", "medium"), lambda _k, alive: mailbox.post("medium", alive))

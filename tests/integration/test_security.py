@@ -1,7 +1,5 @@
 """Authentication and the generated ACL on a real run: robots can only speak as themselves."""
 
-import json
-import time
 
 import pytest
 

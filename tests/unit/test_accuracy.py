@@ -2,29 +2,19 @@
 
 from __future__ import annotations
 
-import importlib
 import json
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from swarm.estimators import BeaconObservation, Measurement, get_estimator
 from swarm.geometry import beacon_frame, enhanced_layout, wrap_angle
-
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _load_tool():
-    # Import by name (not from a spec) so worker processes can unpickle its functions.
-    if str(ROOT / "tools") not in sys.path:
-        sys.path.insert(0, str(ROOT / "tools"))
-    return importlib.import_module("bench_accuracy")
+from tool_loader import load_tool
 
 
-tool = _load_tool()
+
+tool = load_tool("bench_accuracy")
 
 ROW_KEYS = {"method", "model", "sigma", "mean_error_m", "rmse_m", "crlb_m", "ratio"}
 

@@ -192,7 +192,6 @@ def test_first_order_covariance_is_second_order_without_curvature():
     # pose_covariance's second-order terms vanish for a vanishing covariance faster than the
     # first-order one: at sigma -> 0 both agree, at sigma = 0.2 the second order adds variance.
     rng = np.random.default_rng(5)
-    layout = enhanced_layout()
     beacons = _robocentric(POSE, TRIANGLE)
     base = np.zeros((3, 3, 3))
     for j in range(3):

@@ -2,28 +2,20 @@
 
 from __future__ import annotations
 
-import importlib
 import json
 import math
 import os
-import sys
 from pathlib import Path
 
 import pytest
 
 from swarm.config import load_scenario
+from tool_loader import load_tool
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _load_tool():
-    # Import by name (not from a spec) so worker processes can unpickle its functions.
-    if str(ROOT / "tools") not in sys.path:
-        sys.path.insert(0, str(ROOT / "tools"))
-    return importlib.import_module("reproduce_paper")
-
-
-tool = _load_tool()
+tool = load_tool("reproduce_paper")
 
 
 @pytest.fixture(scope="module")

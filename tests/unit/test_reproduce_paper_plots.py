@@ -2,20 +2,12 @@
 
 from __future__ import annotations
 
-import importlib
-import sys
 from pathlib import Path
-
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _load_tool():
-    if str(ROOT / "tools") not in sys.path:
-        sys.path.insert(0, str(ROOT / "tools"))
-    return importlib.import_module("reproduce_paper")
+from tool_loader import load_tool
 
 
-tool = _load_tool()
+
+tool = load_tool("reproduce_paper")
 
 
 def png_size(path: Path) -> tuple[int, int]:
