@@ -133,7 +133,7 @@ def test_sigint_stops_everything_within_5_s_and_the_recording_verifies(tmp_path,
     record, summary = tmp_path / "s.rrd", tmp_path / "s.json"
     launcher = subprocess.Popen(
         [sys.executable, "-m", "swarm.cli", "launch", "--record", str(record), "--summary", str(summary),
-         "--set", "agent.fixes=50"],
+         "--set", "agent.fixes=50", "--realtime", "1.0"],  # paced: still running when hit
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
     )
     try:
