@@ -326,6 +326,8 @@ class Medium:
                 detail = "every agent is done" if live_agents else "no agent left"
                 if tick + 1 >= self.scenario.max_ticks and not live_agents <= self.done:
                     detail = f"max_ticks {self.scenario.max_ticks} reached"
+                if not live_agents:
+                    state = "aborted"  # nobody finished the job (or they were all told to stop)
                 break
             inboxes = self.world.step(reports)
             if self.realtime:
