@@ -39,6 +39,9 @@ class BusConfig:
         A router's ``user:password`` file: sessions without a matching pair are refused.
     access_control : str or None
         A router's ``access_control`` configuration, as JSON (see :mod:`swarm.security`).
+    tls_ca, tls_certificate, tls_key : str or None
+        PEM files for ``tls/`` endpoints: the CA that signed the routers' certificate (to verify
+        it), and a listening router's own certificate and key.
     """
 
     connect: tuple[str, ...] = (DEFAULT_ENDPOINT,)
@@ -50,6 +53,9 @@ class BusConfig:
     password: str | None = None
     auth_dictionary: str | None = None
     access_control: str | None = None
+    tls_ca: str | None = None
+    tls_certificate: str | None = None
+    tls_key: str | None = None
     extra: tuple[tuple[str, str], ...] = field(default=())
 
     def zenoh_config(self) -> zenoh.Config:
@@ -77,6 +83,11 @@ class BusConfig:
             config.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(self.auth_dictionary))
         if self.access_control is not None:
             config.insert_json5("access_control", self.access_control)
+        if self.tls_ca is not None:
+            config.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(self.tls_ca))
+        if self.tls_certificate is not None:
+            config.insert_json5("transport/link/tls/listen_certificate", json.dumps(self.tls_certificate))
+            config.insert_json5("transport/link/tls/listen_private_key", json.dumps(self.tls_key))
         for key, value in self.extra:
             config.insert_json5(key, value)
         return config

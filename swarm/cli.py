@@ -38,11 +38,15 @@ def _bus_args(p: argparse.ArgumentParser) -> None:
                    help=f"router endpoint to connect to (default {DEFAULT_ENDPOINT})")
     p.add_argument("--lease-ms", type=int, default=None, help="liveliness lease of this process's session")
     p.add_argument("--credentials", default=None, metavar="PATH", help="JSON file with this process's user and password")
+    p.add_argument("--tls-ca", default=None, metavar="PEM", help="CA that signed the routers' TLS certificate")
 
 
 def _router_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--auth-dictionary", default=None, metavar="PATH", help="user:password file; others are refused")
     p.add_argument("--acl", default=None, metavar="PATH", help="access_control configuration (JSON) to enforce")
+    p.add_argument("--tls-certificate", default=None, metavar="PEM", help="this router's TLS certificate")
+    p.add_argument("--tls-key", default=None, metavar="PEM", help="this router's TLS private key")
+    p.add_argument("--zid", default=None, metavar="HEX", help="this router's Zenoh id (names it in an ACL)")
 
 
 def _router_config(args, listen: tuple[str, ...]) -> BusConfig:
@@ -53,8 +57,11 @@ def _router_config(args, listen: tuple[str, ...]) -> BusConfig:
         creds = read_credentials(args.credentials)
         user, password = creds.user, creds.password
     links = tuple(c for c in (getattr(args, "connect", None) or ()) if not c.startswith("rerun"))
+    extra = (("id", json.dumps(args.zid)),) if args.zid else ()
     return BusConfig(connect=links, listen=listen, mode="router", lease_ms=args.lease_ms,
-                     auth_dictionary=args.auth_dictionary, access_control=acl, user=user, password=password)
+                     auth_dictionary=args.auth_dictionary, access_control=acl, user=user, password=password,
+                     tls_ca=getattr(args, "tls_ca", None), tls_certificate=args.tls_certificate, tls_key=args.tls_key,
+                     extra=extra)
 
 
 def _split_connect(args) -> tuple[tuple[str, ...], list[str]]:
@@ -70,7 +77,8 @@ def _bus_config(args) -> BusConfig:
     if args.credentials:
         creds = read_credentials(args.credentials)
         user, password = creds.user, creds.password
-    return BusConfig(connect=_split_connect(args)[0], lease_ms=args.lease_ms, user=user, password=password)
+    return BusConfig(connect=_split_connect(args)[0], lease_ms=args.lease_ms, user=user, password=password,
+                     tls_ca=args.tls_ca)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -99,6 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
                    help="another host's router to link with (repeatable)")
     p.add_argument("--lease-ms", type=int, default=None)
+    p.add_argument("--credentials", default=None, metavar="PATH", help="user and password to link with others")
+    p.add_argument("--tls-ca", default=None, metavar="PEM", help="CA that signed the other routers' certificate")
     _router_args(p)
 
     p = sub.add_parser("medium", help="run the radio-medium service")

@@ -120,9 +120,12 @@ class AgentConfig:
 class SecurityConfig:
     """``enabled``: every process authenticates with its own random password and the router
     enforces an access-control list generated from the scenario (:mod:`swarm.security`): a robot
-    may publish only as itself and can never publish truth."""
+    may publish only as itself and can never publish truth. ``tls``: every link is TLS, with a
+    certificate authority made for the run. Unset, both are on for a multi-host run
+    (``--hosts``) and off on one machine's loopback."""
 
-    enabled: bool = False
+    enabled: bool | None = None
+    tls: bool | None = None
 
 
 @dataclass(frozen=True)

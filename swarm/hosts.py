@@ -46,8 +46,9 @@ class HostsConfig:
     hosts: tuple[HostConfig, ...]
     port: int = 7447
 
-    def endpoint(self, host: HostConfig) -> str:
-        return f"tcp/{host.address}:{self.port}"
+    def endpoint(self, host: HostConfig, scheme: str = "tcp") -> str:
+        """Where ``host``'s router listens (``tcp`` or ``tls``)."""
+        return f"{scheme}/{host.address}:{self.port}"
 
     def placement(self, scenario: Scenario, source: str = "<hosts>") -> dict[str, HostConfig]:
         """The host of every process of ``scenario`` (robots by id, ``medium``, ``recorder``)."""

@@ -34,7 +34,7 @@ from .evaluate import FixRecord, FixScorer, format_table, per_robot_table
 from .keys import Keys, KeyExprError
 from .process import Mailbox
 from .hosts import load_hosts
-from .security import read_credentials, write_run_security
+from .security import make_tls, read_credentials, write_run_security
 
 #: Grace periods of the shutdown sequence, seconds.
 EXIT_GRACE_S = 2.0
@@ -178,48 +178,68 @@ class Launcher:
         ``announce()`` is called once the router's endpoint is known."""
         lease = ["--lease-ms", str(self.scenario.lease_ms)]
         robot_ids = [r.id for r in self.scenario.robots]
+        multi = self.hosts is not None
+        # Security is on by default across hosts, off by default on one machine's loopback.
+        security = self.scenario.security
+        self.authenticated = security.enabled if security.enabled is not None else multi
+        self.tls = security.tls if security.tls is not None else multi
+        scheme = "tls" if self.tls else "tcp"
+        routers = {f"router-{h.name}": h for h in self.hosts.hosts} if multi else {"router": None}
+        # Zenoh ids name the routers in the ACL; Zenoh refuses ids with a leading 0.
+        router_zids = {name: f"{secrets.randbits(60) | 1 << 60:x}" for name in routers}
         creds: dict[str, list[str]] = {}
         router_security: list[str] = []
-        launcher_user = launcher_password = None
-        if self.scenario.security.enabled:
-            files, dictionary, acl = write_run_security(self.log_dir / "security", self.keys, robot_ids)
+        client_tls: list[str] = []
+        launcher_creds = None
+        if self.authenticated:
+            files, dictionary, acl = write_run_security(self.log_dir / "security", self.keys, robot_ids, router_zids)
             creds = {name: ["--credentials", str(path)] for name, path in files.items()}
             router_security = ["--auth-dictionary", str(dictionary), "--acl", str(acl)]
-            mine = read_credentials(files["launcher"])
-            launcher_user, launcher_password = mine.user, mine.password
+            launcher_creds = read_credentials(files["launcher"])
+        if self.tls:
+            addresses = [h.address for h in self.hosts.hosts] if multi else ["127.0.0.1"]
+            tls = make_tls(self.log_dir / "security" / "tls", addresses)
+            client_tls = ["--tls-ca", str(tls.ca)]
+            router_security += [*client_tls, "--tls-certificate", str(tls.certificate), "--tls-key", str(tls.key)]
         # Where each process runs (a shell prefix) and which router it joins.
-        if self.hosts is None:
-            self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        if not multi:
+            self.endpoint = f"{scheme}/127.0.0.1:{free_port()}"
             self._placement = {name: ([], self.endpoint) for name in [*robot_ids, "medium", "recorder"]}
         else:
-            self.endpoint = self.hosts.endpoint(self.hosts.hosts[0])
-            self._placement = {name: (h.argv_prefix, self.hosts.endpoint(h)) for name, h in self._placed.items()}
+            self.endpoint = self.hosts.endpoint(self.hosts.hosts[0], scheme)
+            self._placement = {name: (h.argv_prefix, self.hosts.endpoint(h, scheme)) for name, h in self._placed.items()}
 
         def common(name: str) -> list[str]:
-            return ["--run", self.run_id, "--connect", self._placement[name][1], *lease, *creds.get(name, [])]
+            return ["--run", self.run_id, "--connect", self._placement[name][1], *lease, *creds.get(name, []), *client_tls]
 
         medium = ["medium", "--run", self.run_id, *lease, *creds.get("medium", []), *self._scenario_args(),
                   "--wait-for", "recorder,launcher"]
         if self.transport == "embedded":
             medium += ["--listen", self.endpoint, *router_security]
         else:
-            medium += ["--connect", self._placement["medium"][1]]
+            medium += ["--connect", self._placement["medium"][1], *client_tls]
         if self.realtime:
             medium += ["--realtime", repr(self.realtime)]
-        if self.hosts is not None:
-            first = self.hosts.endpoint(self.hosts.hosts[0])
-            for host in self.hosts.hosts:
-                link = [] if self.hosts.endpoint(host) == first else ["--connect", first]
-                router = ["router", "--listen", self.hosts.endpoint(host), *link, *lease, *router_security]
-                self._spawn(f"router-{host.name}", "router", router, host.argv_prefix)
+        if multi:
+            first = self.hosts.endpoint(self.hosts.hosts[0], scheme)
+            for name, host in routers.items():
+                here = self.hosts.endpoint(host, scheme)
+                link = [] if here == first else ["--connect", first]
+                router = ["router", "--listen", here, *link, *lease, *creds.get(name, []), *router_security,
+                          "--zid", router_zids[name]]
+                self._spawn(name, "router", router, host.argv_prefix)
         elif self.transport == "router":
-            self._spawn("router", "router", ["router", "--listen", self.endpoint, *lease, *router_security])
+            self._spawn("router", "router", ["router", "--listen", self.endpoint, *lease, *router_security,
+                                             "--zid", router_zids["router"]])
         else:
             self._spawn("medium", "medium", medium)
         if announce:
             announce()
-        self.bus = Bus(BusConfig(connect=(self.endpoint,), connect_timeout_ms=int(timeout_s * 1000),
-                                 user=launcher_user, password=launcher_password))
+        self.bus = Bus(BusConfig(
+            connect=(self.endpoint,), connect_timeout_ms=int(timeout_s * 1000),
+            user=launcher_creds and launcher_creds.user, password=launcher_creds and launcher_creds.password,
+            tls_ca=client_tls[1] if client_tls else None,
+        ))
         post = self.mailbox.post
         self.bus.subscribe(self.keys.truth, lambda _k, p: post("truth", p))
         self.bus.subscribe(self.keys.pose("*"), lambda _k, p: post("pose", p))

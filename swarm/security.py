@@ -7,14 +7,19 @@ router the password dictionary, and an access-control list generated from the sc
 pose, its events and bursts sent as itself on any channel), subscribe only to its own inbox and
 the run's control key, and query only its own spec: it cannot pose as a beacon or as another
 robot, and cannot publish truth. Services (medium, recorder, launcher) may use the whole run.
-A session with a wrong password is refused by the router.
+A session with a wrong password is refused by the router. With ``tls``, the launcher also makes
+a certificate authority for the run and every link becomes ``tls/...`` (clients verify the
+routers' certificate against it).
 """
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import os
 import secrets
+import shutil
+import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -57,11 +62,21 @@ def _rule(rule_id: str, flows: list[str], messages: list[str], key_exprs: list[s
     return {"id": rule_id, "permission": "allow", "flows": flows, "messages": messages, "key_exprs": key_exprs}
 
 
-def access_control(keys: Keys, robots: list[str], services: tuple[str, ...] = SERVICES) -> dict:
-    """The router's ``access_control`` configuration for a run (module docstring)."""
+def access_control(
+    keys: Keys, robots: list[str], services: tuple[str, ...] = SERVICES, routers: dict[str, str] | None = None
+) -> dict:
+    """The router's ``access_control`` configuration for a run (module docstring).
+
+    ``routers`` (name -> Zenoh id) are the run's routers: trusted like services, whether they
+    are seen by their user name (the router that linked in) or by their id (the one linked to,
+    which presents no password)."""
+    routers = routers or {}
     rules = [_rule("services", ["ingress", "egress"], _ALL_MESSAGES, [keys.everything])]
-    subjects = [{"id": "services", "usernames": list(services)}]
+    subjects = [{"id": "services", "usernames": [*services, *routers]}]
     policies = [{"rules": ["services"], "subjects": ["services"]}]
+    if routers:
+        subjects.append({"id": "routers", "zids": sorted(routers.values())})
+        policies.append({"rules": ["services"], "subjects": ["routers"]})
     for robot in robots:
         own = f"robot-{robot}"
         sends = [keys.report(robot), keys.pose(robot), keys.event(robot), keys.tx("*", robot)]
@@ -86,17 +101,65 @@ def access_control(keys: Keys, robots: list[str], services: tuple[str, ...] = SE
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
 
 
-def write_run_security(folder: Path, keys: Keys, robots: list[str]) -> tuple[dict[str, Path], Path, Path]:
-    """Credentials files per process, the router's dictionary and its ACL, in ``folder`` (0700)."""
+def write_run_security(
+    folder: Path, keys: Keys, robots: list[str], routers: dict[str, str] | None = None
+) -> tuple[dict[str, Path], Path, Path]:
+    """Credentials files per process (robots, services, ``routers`` by name), the routers'
+    dictionary and their ACL, in ``folder`` (0700)."""
     folder.mkdir(mode=0o700, parents=True, exist_ok=True)
-    credentials = make_credentials([*robots, *SERVICES])
+    credentials = make_credentials([*robots, *SERVICES, *(routers or {})])
     files = {
         name: write_private(folder / f"{name}.credentials.json", json.dumps({"user": c.user, "password": c.password}))
         for name, c in credentials.items()
     }
     dictionary = write_private(folder / "router.dictionary", dictionary_text(credentials))
-    acl = write_private(folder / "router.acl.json", json.dumps(access_control(keys, robots)))
+    acl = write_private(folder / "router.acl.json", json.dumps(access_control(keys, robots, routers=routers)))
     return files, dictionary, acl
+
+
+@dataclass(frozen=True)
+class TlsFiles:
+    """A run's certificate authority and the routers' certificate and key (PEM files)."""
+
+    ca: Path
+    certificate: Path
+    key: Path
+
+
+def make_tls(folder: Path, addresses: list[str], days: int = 2) -> TlsFiles:
+    """A fresh CA and a router certificate valid for ``addresses`` (and localhost), made with
+    the ``openssl`` command in ``folder`` (0700). Key material never leaves that folder."""
+    if shutil.which("openssl") is None:
+        raise RuntimeError("TLS needs the openssl command (Debian: apt-get install openssl)")
+    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+    ca, ca_key = folder / "ca.pem", folder / "ca.key"
+    cert, key, csr = folder / "router.pem", folder / "router.key", folder / "router.csr"
+    names = sorted({"127.0.0.1", *addresses})
+    san = ",".join(["DNS:localhost"] + [f"IP:{a}" if _is_ip(a) else f"DNS:{a}" for a in names])
+    extensions = folder / "router.ext"
+    extensions.write_text(f"subjectAltName={san}\n")
+    steps = [
+        ["req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", ca_key, "-out", ca, "-days", str(days),
+         "-subj", "/CN=rssi-swarm run CA"],
+        ["req", "-newkey", "rsa:2048", "-nodes", "-keyout", key, "-out", csr, "-subj", "/CN=rssi-swarm router"],
+        ["x509", "-req", "-in", csr, "-CA", ca, "-CAkey", ca_key, "-CAcreateserial", "-out", cert,
+         "-days", str(days), "-extfile", extensions],
+    ]
+    for args in steps:
+        done = subprocess.run(["openssl", *map(str, args)], capture_output=True, text=True, timeout=60)
+        if done.returncode != 0:
+            raise RuntimeError(f"openssl {args[0]} failed: {done.stderr.strip()[-300:]}")
+    for path in folder.iterdir():
+        path.chmod(0o600)
+    return TlsFiles(ca, cert, key)
+
+
+def _is_ip(text: str) -> bool:
+    try:
+        ipaddress.ip_address(text)
+        return True
+    except ValueError:
+        return False
 
 
 def read_credentials(path: str | Path) -> Credentials:
