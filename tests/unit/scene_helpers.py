@@ -11,6 +11,9 @@ from swarm.geometry import Layout, beacon_frame, receiver_positions, wrap_angle
 from swarm.radio import LogDistanceModel, WebotsModel
 
 ROLES = ("A", "B", "C")
+#: The paper's distance-experiment triangle (side 4 m) and a robot pose inside it.
+TRIANGLE = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [2.0, 2.0 * np.sqrt(3.0), 0.0]])
+POSE = np.array([1.2, 0.9, 0.0, 0.7])
 
 
 def true_distances(layout: Layout, pose, beacons) -> np.ndarray:

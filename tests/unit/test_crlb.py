@@ -5,14 +5,21 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from hypothesis import given, settings
+from scene_helpers import (
+    TRIANGLE,
+    coord,
+    heading_error,
+    headings,
+    measurement_from,
+    noiseless_readings,
+    true_global_pose,
+)
 
-from scene_helpers import coord, heading_error, headings, measurement_from, noiseless_readings, true_global_pose
 from swarm.crlb import crlb
 from swarm.estimators import paper, surveyed
 from swarm.geometry import enhanced_layout, rotation_z
 from swarm.radio import LogDistanceModel, WebotsModel
 
-TRIANGLE = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [2.0, 2.0 * np.sqrt(3.0), 0.0]])
 POSES = [np.array([2.0, 1.0, 0.0, 0.4]), np.array([1.0, -1.5, 0.0, 2.0]), np.array([5.5, 3.0, 0.0, -2.5])]
 K = 100
 

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
 from scene_helpers import (
+    POSE,
+    TRIANGLE,
     coord,
     heading_error,
     measurement_from,
@@ -16,15 +17,20 @@ from scene_helpers import (
     true_distances,
     true_global_pose,
 )
+
 from swarm.config import load_scenario
 from swarm.estimators import REASONS, BeaconObservation, Measurement, get_estimator, ml
-from swarm.geometry import Layout, basic_layout, beacon_frame, enhanced_layout, rotation_z
+from swarm.geometry import (
+    Layout,
+    basic_layout,
+    beacon_frame,
+    enhanced_layout,
+    rotation_z,
+)
 from swarm.radio import LogDistanceModel, WebotsModel
 from swarm.sim import run_batch
 
 ESTIMATE = ml.estimate
-TRIANGLE = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [2.0, 2.0 * np.sqrt(3.0), 0.0]])
-POSE = np.array([1.2, 0.9, 0.0, 0.7])
 #: The enhanced layout plus a receiver on a 0.2 m mast: not coplanar.
 MAST = Layout(("C", "F", "L", "B", "R", "T"), [*enhanced_layout().positions, (0.0, 0.0, 0.2)])
 

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
-
 from scene_helpers import (
+    POSE,
+    TRIANGLE,
     coord,
     heading_error,
     measurement_from,
@@ -15,14 +16,18 @@ from scene_helpers import (
     scenes,
     true_global_pose,
 )
-from swarm.estimators import REASONS, BeaconObservation, Measurement, get_estimator
-from swarm.estimators import paper
+
+from swarm.estimators import (
+    REASONS,
+    BeaconObservation,
+    Measurement,
+    get_estimator,
+    paper,
+)
 from swarm.geometry import Layout, basic_layout, enhanced_layout
 from swarm.radio import LogDistanceModel, WebotsModel
 
 ESTIMATE = paper.estimate
-TRIANGLE = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [2.0, 2.0 * np.sqrt(3.0), 0.0]])
-POSE = np.array([1.2, 0.9, 0.0, 0.7])
 
 
 def assert_exact(fix, pose, beacons, tol=1e-9):

@@ -6,17 +6,29 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scene_helpers import (
+    POSE,
+    TRIANGLE,
+    coord,
+    heading_error,
+    headings,
+    measurement_from,
+    noiseless_readings,
+    scenes,
+)
 
-from scene_helpers import coord, heading_error, headings, measurement_from, noiseless_readings, scenes
 from swarm.crlb import crlb
-from swarm.estimators import REASONS, BeaconObservation, Measurement, get_estimator
-from swarm.estimators import surveyed
+from swarm.estimators import (
+    REASONS,
+    BeaconObservation,
+    Measurement,
+    get_estimator,
+    surveyed,
+)
 from swarm.geometry import Layout, basic_layout, enhanced_layout
 from swarm.radio import LogDistanceModel, WebotsModel
 
 ESTIMATE = surveyed.estimate
-TRIANGLE = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [2.0, 2.0 * np.sqrt(3.0), 0.0]])
-POSE = np.array([1.2, 0.9, 0.0, 0.7])
 TOWER = Layout(("C", "F", "L", "B", "R", "T"), [(0, 0, 0), (0.2, 0, 0), (0, 0.2, 0), (-0.2, 0, 0), (0, -0.2, 0), (0, 0, 0.15)])
 
 
