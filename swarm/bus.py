@@ -42,6 +42,9 @@ class BusConfig:
     tls_ca, tls_certificate, tls_key : str or None
         PEM files for ``tls/`` endpoints: the CA that signed the routers' certificate (to verify
         it), and a listening router's own certificate and key.
+    tls_client_certificate, tls_client_key : str or None
+        Mutual TLS: the certificate this session presents (a router then also requires one from
+        every client).
     """
 
     connect: tuple[str, ...] = (DEFAULT_ENDPOINT,)
@@ -56,6 +59,8 @@ class BusConfig:
     tls_ca: str | None = None
     tls_certificate: str | None = None
     tls_key: str | None = None
+    tls_client_certificate: str | None = None
+    tls_client_key: str | None = None
     extra: tuple[tuple[str, str], ...] = field(default=())
 
     def zenoh_config(self) -> zenoh.Config:
@@ -88,6 +93,10 @@ class BusConfig:
         if self.tls_certificate is not None:
             config.insert_json5("transport/link/tls/listen_certificate", json.dumps(self.tls_certificate))
             config.insert_json5("transport/link/tls/listen_private_key", json.dumps(self.tls_key))
+        if self.tls_client_certificate is not None:
+            config.insert_json5("transport/link/tls/enable_mtls", "true")
+            config.insert_json5("transport/link/tls/connect_certificate", json.dumps(self.tls_client_certificate))
+            config.insert_json5("transport/link/tls/connect_private_key", json.dumps(self.tls_client_key))
         for key, value in self.extra:
             config.insert_json5(key, value)
         return config

@@ -39,6 +39,8 @@ def _bus_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lease-ms", type=int, default=None, help="liveliness lease of this process's session")
     p.add_argument("--credentials", default=None, metavar="PATH", help="JSON file with this process's user and password")
     p.add_argument("--tls-ca", default=None, metavar="PEM", help="CA that signed the routers' TLS certificate")
+    p.add_argument("--tls-client-certificate", default=None, metavar="PEM", help="mutual TLS: this session's certificate")
+    p.add_argument("--tls-client-key", default=None, metavar="PEM", help="mutual TLS: this session's key")
 
 
 def _router_args(p: argparse.ArgumentParser) -> None:
@@ -61,7 +63,8 @@ def _router_config(args, listen: tuple[str, ...]) -> BusConfig:
     return BusConfig(connect=links, listen=listen, mode="router", lease_ms=args.lease_ms,
                      auth_dictionary=args.auth_dictionary, access_control=acl, user=user, password=password,
                      tls_ca=getattr(args, "tls_ca", None), tls_certificate=args.tls_certificate, tls_key=args.tls_key,
-                     extra=extra)
+                     tls_client_certificate=getattr(args, "tls_client_certificate", None),
+                     tls_client_key=getattr(args, "tls_client_key", None), extra=extra)
 
 
 def _split_connect(args) -> tuple[tuple[str, ...], list[str]]:
@@ -78,7 +81,8 @@ def _bus_config(args) -> BusConfig:
         creds = read_credentials(args.credentials)
         user, password = creds.user, creds.password
     return BusConfig(connect=_split_connect(args)[0], lease_ms=args.lease_ms, user=user, password=password,
-                     tls_ca=args.tls_ca)
+                     tls_ca=args.tls_ca, tls_client_certificate=args.tls_client_certificate,
+                     tls_client_key=args.tls_client_key)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -109,6 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lease-ms", type=int, default=None)
     p.add_argument("--credentials", default=None, metavar="PATH", help="user and password to link with others")
     p.add_argument("--tls-ca", default=None, metavar="PEM", help="CA that signed the other routers' certificate")
+    p.add_argument("--tls-client-certificate", default=None, metavar="PEM", help="mutual TLS: certificate to link with")
+    p.add_argument("--tls-client-key", default=None, metavar="PEM", help="mutual TLS: key to link with")
     _router_args(p)
 
     p = sub.add_parser("medium", help="run the radio-medium service")

@@ -121,11 +121,13 @@ class SecurityConfig:
     """``enabled``: every process authenticates with its own random password and the router
     enforces an access-control list generated from the scenario (:mod:`swarm.security`): a robot
     may publish only as itself and can never publish truth. ``tls``: every link is TLS, with a
-    certificate authority made for the run. Unset, both are on for a multi-host run
-    (``--hosts``) and off on one machine's loopback."""
+    certificate authority made for the run; ``mtls``: clients must present a certificate of the
+    run's CA too (unset: as ``tls``). Unset, all are on for a multi-host run (``--hosts``) and
+    off on one machine's loopback."""
 
     enabled: bool | None = None
     tls: bool | None = None
+    mtls: bool | None = None
 
 
 @dataclass(frozen=True)

@@ -183,6 +183,7 @@ class Launcher:
         security = self.scenario.security
         self.authenticated = security.enabled if security.enabled is not None else multi
         self.tls = security.tls if security.tls is not None else multi
+        self.mtls = self.tls and (security.mtls if security.mtls is not None else self.tls)
         scheme = "tls" if self.tls else "tcp"
         routers = {f"router-{h.name}": h for h in self.hosts.hosts} if multi else {"router": None}
         # Zenoh ids name the routers in the ACL; Zenoh refuses ids with a leading 0.
@@ -200,7 +201,11 @@ class Launcher:
             addresses = [h.address for h in self.hosts.hosts] if multi else ["127.0.0.1"]
             tls = make_tls(self.log_dir / "security" / "tls", addresses)
             client_tls = ["--tls-ca", str(tls.ca)]
+            if self.mtls:
+                client_tls += ["--tls-client-certificate", str(tls.client_certificate),
+                               "--tls-client-key", str(tls.client_key)]
             router_security += [*client_tls, "--tls-certificate", str(tls.certificate), "--tls-key", str(tls.key)]
+            self.tls_files = tls
         # Where each process runs (a shell prefix) and which router it joins.
         if not multi:
             self.endpoint = f"{scheme}/127.0.0.1:{free_port()}"
@@ -239,6 +244,8 @@ class Launcher:
             connect=(self.endpoint,), connect_timeout_ms=int(timeout_s * 1000),
             user=launcher_creds and launcher_creds.user, password=launcher_creds and launcher_creds.password,
             tls_ca=client_tls[1] if client_tls else None,
+            tls_client_certificate=str(self.tls_files.client_certificate) if self.mtls else None,
+            tls_client_key=str(self.tls_files.client_key) if self.mtls else None,
         ))
         post = self.mailbox.post
         self.bus.subscribe(self.keys.truth, lambda _k, p: post("truth", p))

@@ -119,11 +119,14 @@ def write_run_security(
 
 @dataclass(frozen=True)
 class TlsFiles:
-    """A run's certificate authority and the routers' certificate and key (PEM files)."""
+    """A run's certificate authority, the routers' certificate and key, and the certificate and
+    key its clients present for mutual TLS (PEM files)."""
 
     ca: Path
     certificate: Path
     key: Path
+    client_certificate: Path
+    client_key: Path
 
 
 def make_tls(folder: Path, addresses: list[str], days: int = 2) -> TlsFiles:
@@ -138,12 +141,19 @@ def make_tls(folder: Path, addresses: list[str], days: int = 2) -> TlsFiles:
     san = ",".join(["DNS:localhost"] + [f"IP:{a}" if _is_ip(a) else f"DNS:{a}" for a in names])
     extensions = folder / "router.ext"
     extensions.write_text(f"subjectAltName={san}\n")
+    client_cert, client_key, client_csr = folder / "client.pem", folder / "client.key", folder / "client.csr"
+    client_extensions = folder / "client.ext"  # a v3 certificate: rustls refuses v1 client certificates
+    client_extensions.write_text("extendedKeyUsage=clientAuth\nsubjectAltName=DNS:rssi-swarm-client\n")
     steps = [
         ["req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", ca_key, "-out", ca, "-days", str(days),
          "-subj", "/CN=rssi-swarm run CA"],
         ["req", "-newkey", "rsa:2048", "-nodes", "-keyout", key, "-out", csr, "-subj", "/CN=rssi-swarm router"],
         ["x509", "-req", "-in", csr, "-CA", ca, "-CAkey", ca_key, "-CAcreateserial", "-out", cert,
          "-days", str(days), "-extfile", extensions],
+        ["req", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes", "-keyout", client_key,
+         "-out", client_csr, "-subj", "/CN=rssi-swarm client"],
+        ["x509", "-req", "-in", client_csr, "-CA", ca, "-CAkey", ca_key, "-CAcreateserial", "-out", client_cert,
+         "-days", str(days), "-extfile", client_extensions],
     ]
     for args in steps:
         done = subprocess.run(["openssl", *map(str, args)], capture_output=True, text=True, timeout=60)
@@ -151,7 +161,7 @@ def make_tls(folder: Path, addresses: list[str], days: int = 2) -> TlsFiles:
             raise RuntimeError(f"openssl {args[0]} failed: {done.stderr.strip()[-300:]}")
     for path in folder.iterdir():
         path.chmod(0o600)
-    return TlsFiles(ca, cert, key)
+    return TlsFiles(ca, cert, key, client_cert, client_key)
 
 
 def _is_ip(text: str) -> bool:

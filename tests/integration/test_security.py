@@ -63,15 +63,18 @@ def test_a_robot_with_valid_credentials_cannot_pose_as_a_beacon_and_a_wrong_pass
         assert path.stat().st_mode & 0o077 == 0
 
 
-def test_tls_links_refuse_plain_tcp_and_give_the_same_fixes(swarm_launch):
-    overrides = ["agent.fixes=3", "security.tls=true"]
+def test_mutual_tls_refuses_plain_tcp_and_clients_without_a_certificate(swarm_launch):
+    overrides = ["agent.fixes=3", "security.tls=true"]  # mtls follows tls unless set
     run = swarm_launch(overrides=overrides)
     assert run.endpoint.startswith("tls/127.0.0.1:")
-    ca = run.launcher.log_dir / "security" / "tls" / "ca.pem"
+    tls = run.launcher.log_dir / "security" / "tls"
     with pytest.raises(BusError):  # the same port, without TLS
         Bus(BusConfig(connect=(run.endpoint.replace("tls/", "tcp/"),), connect_timeout_ms=1500))
-    with Bus(BusConfig(connect=(run.endpoint,), tls_ca=str(ca))):
-        pass  # with the run's CA it connects
+    with pytest.raises(BusError):  # TLS that trusts the router, but presents no certificate
+        Bus(BusConfig(connect=(run.endpoint,), tls_ca=str(tls / "ca.pem"), connect_timeout_ms=1500))
+    with Bus(BusConfig(connect=(run.endpoint,), tls_ca=str(tls / "ca.pem"),
+                       tls_client_certificate=str(tls / "client.pem"), tls_client_key=str(tls / "client.key"))):
+        pass  # with the run's certificate it connects
     assert run.wait_finished(timeout_s=120)
     assert run.stop() == 0
     batch = run_batch(load_scenario(overrides=overrides))
