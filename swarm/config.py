@@ -168,12 +168,13 @@ class RobotConfig:
 class FaultConfig:
     """A scheduled fault: at sim tick ``tick``, ``action`` (``kill``: SIGKILL, ``pause``:
     SIGSTOP, ``resume``: SIGCONT) hits ``target``, a robot id or ``medium``, ``recorder``,
-    ``router``. The batch simulator plays robot faults only: a killed or paused robot leaves the
-    world at that tick (a paused one is only noticed after its lease in a real run, and one that
-    resumes is not let back in)."""
+    ``router``; ``cut`` and ``restore`` run the commands a multi-host run's hosts file gives for
+    the host named ``target`` (its ``cut`` / ``restore``). The batch simulator plays robot kills
+    and pauses only: the robot leaves the world at that tick (a paused one is only noticed after
+    its lease in a real run, and one that resumes is not let back in)."""
 
     tick: int
-    action: Literal["kill", "pause", "resume"]
+    action: Literal["kill", "pause", "resume", "cut", "restore"]
     target: str
 
 
@@ -440,7 +441,7 @@ def _check(scenario: Scenario) -> None:
     for i, fault in enumerate(scenario.faults):
         at_least(f"faults[{i}].tick", fault.tick, 0)
         require(
-            fault.target in seen_ids or fault.target in SERVICE_NAMES,
+            fault.action in ("cut", "restore") or fault.target in seen_ids or fault.target in SERVICE_NAMES,
             f"faults[{i}].target",
             f"{fault.target!r} is neither a robot of the scenario nor one of {', '.join(SERVICE_NAMES)}",
         )

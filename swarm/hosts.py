@@ -6,6 +6,8 @@
     prefix = "ip netns exec lab-1" # how to run a command there ("ssh core.lab", or "" for here)
     address = "10.77.0.1"          # where that host's router listens
     runs = ["medium", "recorder"]  # process names, or "beacons", "agents", "services"
+    cut = "ip link set lab-1a down"   # optional: how to cut its link (a [[faults]] "cut"), and
+    restore = "ip link set lab-1a up" # how to restore it, both run by the launcher
 
 Every host runs a router; every router links to the first host's router, and each process
 joins the router of its own host. A process that no host claims runs on the first host. The
@@ -33,6 +35,8 @@ class HostConfig:
     prefix: str = ""
     address: str = "127.0.0.1"
     runs: tuple[str, ...] = ()
+    cut: str = ""
+    restore: str = ""
 
     @property
     def argv_prefix(self) -> list[str]:
@@ -49,6 +53,16 @@ class HostsConfig:
     def endpoint(self, host: HostConfig, scheme: str = "tcp") -> str:
         """Where ``host``'s router listens (``tcp`` or ``tls``)."""
         return f"{scheme}/{host.address}:{self.port}"
+
+    def check_faults(self, scenario: Scenario, source: str = "<hosts>") -> None:
+        """Every ``cut``/``restore`` fault of ``scenario`` names a host that says how."""
+        hosts = {h.name: h for h in self.hosts}
+        for i, fault in enumerate(scenario.faults):
+            if fault.action in ("cut", "restore"):
+                host = hosts.get(fault.target)
+                if host is None or not getattr(host, fault.action):
+                    raise ScenarioError(source, f"hosts ({fault.target})",
+                                        f"faults[{i}] {fault.action}s host {fault.target!r}, which has no {fault.action!r} command")
 
     def placement(self, scenario: Scenario, source: str = "<hosts>") -> dict[str, HostConfig]:
         """The host of every process of ``scenario`` (robots by id, ``medium``, ``recorder``)."""

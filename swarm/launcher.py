@@ -17,6 +17,7 @@ import json
 import os
 import platform
 import secrets
+import shlex
 import signal
 import socket
 import subprocess
@@ -29,7 +30,7 @@ from pathlib import Path
 
 from . import codec
 from .bus import Bus, BusConfig
-from .config import Scenario, load_scenario
+from .config import Scenario, ScenarioError, load_scenario
 from .evaluate import FixRecord, FixScorer, format_table, per_robot_table
 from .keys import Keys, KeyExprError
 from .process import Mailbox
@@ -129,6 +130,10 @@ class Launcher:
         self.overrides = tuple(overrides)
         self.scenario: Scenario = load_scenario(self.scenario_arg, self.overrides)  # raises ScenarioError
         self._placed = None if self.hosts is None else self.hosts.placement(self.scenario, str(hosts))
+        if self.hosts is not None:
+            self.hosts.check_faults(self.scenario, str(hosts))
+        elif any(f.action in ("cut", "restore") for f in self.scenario.faults):
+            raise ScenarioError(self.scenario.source, "faults", "cut and restore need a multi-host run (--hosts)")
         self.record = Path(record).resolve()
         self.summary_path = None if summary is None else Path(summary)
         self.run_id = run_id or secrets.token_hex(4)
@@ -352,7 +357,13 @@ class Launcher:
         signals = {"kill": signal.SIGKILL, "pause": signal.SIGSTOP, "resume": signal.SIGCONT}
         while self.pending_faults and self.pending_faults[0].tick <= tick:
             fault = self.pending_faults.pop(0)
-            if fault.target in self.children and self.children[fault.target].exit_code is None:
+            if fault.action in ("cut", "restore"):
+                host = next(h for h in self.hosts.hosts if h.name == fault.target)
+                done = subprocess.run(shlex.split(getattr(host, fault.action)), capture_output=True, text=True, timeout=30)
+                text = f"{fault.action} host {host.name} at tick {tick}" + (f" (failed: {done.stderr.strip()})" if done.returncode else "")
+                self.progress.events.append({"tick": tick, "kind": "fault", "robot": host.name, "text": text,
+                                             "action": fault.action})
+            elif fault.target in self.children and self.children[fault.target].exit_code is None:
                 self.signal(fault.target, signals[fault.action])
                 self.progress.events.append(
                     {"tick": tick, "kind": "fault", "robot": fault.target, "text": f"{fault.action} at tick {tick}",

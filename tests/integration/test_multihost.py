@@ -5,7 +5,6 @@ import os
 import secrets
 import shutil
 import subprocess
-import time
 from dataclasses import dataclass
 
 import pytest
@@ -29,9 +28,10 @@ class Lab:
 
     def hosts_file(self, path, runs: list[list[str]], port: int = 7447):
         lines = [f"port = {port}"]
-        for ns, address, what in zip(self.namespaces, self.addresses, runs):
+        for ns, address, what, link in zip(self.namespaces, self.addresses, runs, self.links):
             lines += ["[[hosts]]", f'name = "{ns}"', f'prefix = "ip netns exec {ns}"', f'address = "{address}"',
-                      f"runs = {what!r}".replace("'", '"')]
+                      f"runs = {what!r}".replace("'", '"'),
+                      f'cut = "ip link set {link} down"', f'restore = "ip link set {link} up"']
         path.write_text("\n".join(lines) + "\n")
         return path
 
@@ -85,25 +85,21 @@ def test_services_beacons_and_agents_on_three_hosts_give_the_single_host_fixes(l
 
 
 def test_a_cut_link_drops_that_hosts_robots_and_restoring_it_lets_them_rejoin(lab, tmp_path):
-    # r1 alone on the third host; everything else on the first two.
+    # r1 alone on the third host; everything else on the first two. The cut and the restore are
+    # scenario data: [[faults]] with the hosts file's cut/restore commands, 4 s apart (lease 1 s).
     hosts = lab.hosts_file(tmp_path / "hosts.toml", [["services"], ["beacons", "r2"], ["r1"]])
-    overrides = ["agent.fixes=6", "lease_ms=1000"]
+    third = lab.namespaces[2]
+    faults = (f'faults=[{{tick = 300, action = "cut", target = "{third}"}}, '
+              f'{{tick = 700, action = "restore", target = "{third}"}}]')
+    overrides = ["agent.fixes=6", "lease_ms=1000", faults]
     with launched(overrides=overrides, record=tmp_path / "s.rrd", hosts=hosts, realtime=1.0) as run:
-        run.wait_for_fixes(1, robot="r1", timeout_s=60)
-        sh("ip", "link", "set", lab.links[2], "down")
-        deadline = time.monotonic() + 30
-        while not any(e["kind"] == "robot-lost" and e["robot"] == "r1" for e in run.launcher.progress.events):
-            assert time.monotonic() < deadline, "the cut was never noticed"
-            run.launcher.poll(0.2)
-        lost_at = time.monotonic()
-        sh("ip", "link", "set", lab.links[2], "up")
-        while not any(e["kind"] == "robot-rejoined" and e["robot"] == "r1" for e in run.launcher.progress.events):
-            assert time.monotonic() < deadline + 30, "r1 never came back"
-            run.launcher.poll(0.2)
         assert run.wait_finished(timeout_s=180)
-        fixes_after = [f for f in run.fixes if f.robot == "r1" and f.sim_time_s > 0]
         assert run.stop() == 0
-    kinds = [(e["kind"], e["robot"]) for e in run.summary["events"]]
-    assert ("robot-lost", "r1") in kinds and ("robot-rejoined", "r1") in kinds
-    assert len([f for f in run.summary["fixes"] if f["robot"] == "r1"]) >= 2
-    assert time.monotonic() > lost_at and fixes_after
+    events = run.summary["events"]
+    kinds = [(e["kind"], e["robot"]) for e in events]
+    assert ("fault", third) in kinds and ("robot-lost", "r1") in kinds and ("robot-rejoined", "r1") in kinds
+    lost = next(e["tick"] for e in events if e["kind"] == "robot-lost" and e["robot"] == "r1")
+    rejoined = next(e["tick"] for e in events if e["kind"] == "robot-rejoined" and e["robot"] == "r1")
+    assert 300 <= lost < rejoined
+    r1 = [f for f in run.summary["fixes"] if f["robot"] == "r1"]
+    assert any(f["tick"] < lost for f in r1) and any(f["tick"] > rejoined for f in r1)
