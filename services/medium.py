@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -35,6 +36,10 @@ STATUS_INTERVAL_S = 0.25
 TRUTH_EVERY = 10
 #: A robot under a long commitment gets its inboxes at least every this many ticks.
 MAX_BATCH = 100
+#: Truth messages kept to send again to a robot back within the grace period, and batches
+#: per robot (those it has not confirmed by answering).
+RECENT_TRUTH = 8
+RESEND_BATCHES = 16
 
 
 @dataclass
@@ -92,6 +97,11 @@ class Medium:
         self.pending: dict[str, list[Inbox]] = {}
         self.needed: set[str] = set()  # robots whose fresh report the current tick waits for
         self.membership_changed_at: int | None = None
+        #: Robots whose token went less than ``grace_s`` ago, and since when.
+        self.grace_s = scenario.reconnect_grace_ms / 1000.0
+        self.going: dict[str, float] = {}
+        self.unconfirmed: dict[str, deque[bytes]] = {}  # batches sent since its last answer
+        self.recent_truth: deque[bytes] = deque(maxlen=RECENT_TRUTH)
         self._lock = threading.Lock()  # answers, alive sets and rejections, shared with callbacks
         self.stopping = False
         self.signalled = False
@@ -163,6 +173,12 @@ class Medium:
             if alive:
                 self.rejections.reject("unknown-robot", f"liveliness of {name!r}, not in the scenario")
             return
+        if alive and name in self.going:
+            # Back within the grace period (a router restart, a short cut): as if never gone,
+            # but what it missed is sent again (duplicates are ignored at both ends).
+            del self.going[name]
+            self._resend(name)
+            return
         if alive:
             if name in self.lost and name in self.agents:
                 # Back after a cut link: an agent picks up where it was (it did not move).
@@ -174,21 +190,42 @@ class Medium:
                 # and answers it.
                 self.pending[name], self.commit_until[name] = [], -1
                 self.needed.add(name)
-                self.bus.put(self.keys.rx(name), codec.encode_inbox(Inbox(tick=self.world.tick)))
+                self.bus.put(self.keys.rx(name), codec.encode_inboxes([Inbox(tick=self.world.tick)], resync=True))
             elif name in self.lost:
                 # A beacon's role may have been taken over: a second one would split the frame.
                 self.rejections.reject("rejoin", f"beacon {name} came back after it was dropped; not let in")
             else:
                 self.alive_robots.add(name)
+        elif name in self.alive_robots and self.grace_s > 0 and name not in self.going:
+            self.going[name] = time.monotonic()  # dropped only if not back within the grace period
         elif name in self.alive_robots:
-            self.alive_robots.discard(name)
-            self.lost.add(name)
-            self.world.remove(name)
-            self.needed.discard(name)
-            # Everyone hears of it in the next inbox and may change course: commitments end
-            # with this tick (applied once this tick's fresh reports are in).
-            self.membership_changed_at = self.world.tick
-            self.event("robot-lost", name, f"{name} left the swarm (liveliness token gone)")
+            self._drop(name)
+
+    def _drop(self, name: str) -> None:
+        self.going.pop(name, None)
+        self.alive_robots.discard(name)
+        self.lost.add(name)
+        self.world.remove(name)
+        self.needed.discard(name)
+        # Everyone hears of it in the next inbox and may change course: commitments end
+        # with this tick (applied once this tick's fresh reports are in).
+        self.membership_changed_at = self.world.tick
+        self.event("robot-lost", name, f"{name} left the swarm (liveliness token gone)")
+
+    def _expire_going(self) -> None:
+        """Drop the robots whose tokens have been gone for longer than the grace period."""
+        now = time.monotonic()
+        for name in [n for n, since in self.going.items() if now - since > self.grace_s]:
+            with self._lock:
+                self._drop(name)
+
+    def _resend(self, name: str) -> None:
+        """Send a robot that was briefly out of reach the batches it has not confirmed again,
+        and everyone the latest truth messages (a fix's truth may have been lost on the way)."""
+        for payload in self.unconfirmed.get(name, ()):
+            self.bus.put(self.keys.rx(name), payload)
+        for payload in self.recent_truth:
+            self.bus.put(self.keys.truth, payload)
 
     def _sender(self, key: str, payload_robot: str, kind: str) -> str | None:
         try:
@@ -206,6 +243,9 @@ class Medium:
         return robot
 
     def _check_tick(self, tick: int, robot: str, kind: str) -> bool:
+        standing = self.standing.get(robot)
+        if standing is not None and tick == standing.tick < self.world.tick:
+            return False  # its last answer sent again after a reconnection: already acted on
         if tick < self.world.tick:
             self.rejections.reject("stale-tick", f"{kind} of {robot} for tick {tick} during tick {self.world.tick}")
             return False
@@ -226,7 +266,8 @@ class Medium:
             return None
         answers = self.answers.setdefault(report.tick, _TickAnswers())
         if robot in answers.reports:
-            self.rejections.reject("duplicate", f"second report of {robot} for tick {report.tick}")
+            if answers.reports[robot][0] != report:  # the same one again is a resend, not an error
+                self.rejections.reject("duplicate", f"second report of {robot} for tick {report.tick}")
             return None
         answers.reports[robot] = (report, n_bursts)
         return robot
@@ -292,9 +333,12 @@ class Medium:
                 if rid in self.needed:
                     payload = codec.encode_inbox(queue[0]) if len(queue) == 1 else codec.encode_inboxes(queue)
                     self.bus.put(self.keys.rx(rid), payload)
+                    self.unconfirmed.setdefault(rid, deque(maxlen=RESEND_BATCHES)).append(payload)
                     queue.clear()
                 elif len(queue) >= MAX_BATCH:  # a long commitment, delivered in parts
-                    self.bus.put(self.keys.rx(rid), codec.encode_inboxes(queue, answer=False))
+                    payload = codec.encode_inboxes(queue, answer=False)
+                    self.bus.put(self.keys.rx(rid), payload)
+                    self.unconfirmed.setdefault(rid, deque(maxlen=RESEND_BATCHES)).append(payload)
                     queue.clear()
             fresh = self._collect(tick)
             if fresh is None:
@@ -304,6 +348,7 @@ class Medium:
             for rid, report in fresh.items():
                 self.standing[rid] = report
                 self.commit_until[rid] = report.standing_until
+                self.unconfirmed.pop(rid, None)  # its answer says it has had everything so far
                 if rid in self.agents:
                     self.fixes[rid] = report.fixes
                     if report.done:
@@ -318,7 +363,9 @@ class Medium:
             # reports), so every fix can be scored without flooding the recorder and launcher.
             fixed = any(rid in self.agents and report.fixes > fixes_before.get(rid, 0) for rid, report in fresh.items())
             if fixed or tick % TRUTH_EVERY == 0 or self._finishing(tick):
-                self.bus.put(self.keys.truth, codec.encode_truth(tick, self.world.ids, self.roles, self.world.truth()))
+                payload = codec.encode_truth(tick, self.world.ids, self.roles, self.world.truth())
+                self.bus.put(self.keys.truth, payload)
+                self.recent_truth.append(payload)
             with self._lock:
                 self.answers.pop(tick, None)
             if self._finishing(tick):
@@ -373,6 +420,8 @@ class Medium:
             item = self.mailbox.take(0.5)
             if item is not None:
                 self.handle(item)
+            if self.going:
+                self._expire_going()
         return None
 
 

@@ -151,6 +151,7 @@ class Recorder:
         self._truth_ticks: dict[str, list[int]] = {}
         self._truth_poses: dict[str, list[np.ndarray]] = {}
         self._truth_flushed = -TRUTH_BATCH_TICKS
+        self._last_truth = -1
 
     def at(self, tick: int) -> None:
         self.rec.set_time("tick", sequence=tick)
@@ -163,6 +164,11 @@ class Recorder:
             self.rec.send_blueprint(blueprint(rssi_robot), make_active=True, make_default=True)
 
     def truth(self, tick: int, ids, roles, poses: np.ndarray) -> None:
+        if tick <= self._last_truth:  # sent again after a reconnection: only the scorer needs it
+            for record in self.scorer.add_truth(tick, ids, poses):
+                self.fix(record)
+            return
+        self._last_truth = tick
         if self.rssi_robot is None:
             agents = [rid for rid, role in zip(ids, roles) if role == "agent"]
             self.rssi_robot = agents[0] if agents else (ids[0] if ids else None)

@@ -115,12 +115,13 @@ def encode_inbox(inbox: Inbox) -> bytes:
     return _pack("inbox", _inbox_body(inbox))
 
 
-def encode_inboxes(inboxes: list[Inbox], answer: bool = True) -> bytes:
+def encode_inboxes(inboxes: list[Inbox], answer: bool = True, resync: bool = False) -> bytes:
     """Several consecutive inboxes of one robot in one message (the ticks it committed to).
 
     ``answer``: the medium waits for the robot's report of the last tick; without it every
-    tick of the batch is still under the robot's commitment (a long one, delivered in parts)."""
-    return _pack("inboxes", {"items": [_inbox_body(i) for i in inboxes], "answer": answer})
+    tick of the batch is still under the robot's commitment (a long one, delivered in parts).
+    ``resync``: the robot was dropped and let in again; it carries on from this tick."""
+    return _pack("inboxes", {"items": [_inbox_body(i) for i in inboxes], "answer": answer, "resync": resync})
 
 
 def _inbox_from(d: dict) -> Inbox:
@@ -150,19 +151,19 @@ def decode_inbox(payload: bytes) -> Inbox:
     return _inbox_from(unpack(payload, "inbox"))
 
 
-def decode_inboxes(payload: bytes) -> tuple[list[Inbox], bool]:
-    """The inboxes of an ``inbox`` or ``inboxes`` payload, in tick order, and whether the
-    medium waits for an answer to the last one."""
+def decode_inboxes(payload: bytes) -> tuple[list[Inbox], bool, bool]:
+    """The inboxes of an ``inbox`` or ``inboxes`` payload, in tick order, whether the medium
+    waits for an answer to the last one, and whether the robot is to resynchronize there."""
     d = unpack(payload, ("inbox", "inboxes"))
     if d["k"] == "inbox":
-        return [_inbox_from(d)], True
+        return [_inbox_from(d)], True, False
     items = _field(d, "items", list)
     if not items or not all(isinstance(item, dict) for item in items):
         raise CodecError("field", "items: expected inbox maps")
     inboxes = [_inbox_from(item) for item in items]
     if any(b.tick != a.tick + 1 for a, b in zip(inboxes, inboxes[1:])):
         raise CodecError("field", "items: ticks are not consecutive")
-    return inboxes, _field(d, "answer", bool)
+    return inboxes, _field(d, "answer", bool), _field(d, "resync", bool)
 
 
 # --- Report and Burst ----------------------------------------------------------------------

@@ -168,13 +168,14 @@ class RobotConfig:
 class FaultConfig:
     """A scheduled fault: at sim tick ``tick``, ``action`` (``kill``: SIGKILL, ``pause``:
     SIGSTOP, ``resume``: SIGCONT) hits ``target``, a robot id or ``medium``, ``recorder``,
-    ``router``; ``cut`` and ``restore`` run the commands a multi-host run's hosts file gives for
+    ``router``; ``restart`` kills a process and starts it again at once (a router restart is
+    survived when ``reconnect_grace_ms`` covers it); ``cut`` and ``restore`` run the commands a multi-host run's hosts file gives for
     the host named ``target`` (its ``cut`` / ``restore``). The batch simulator plays robot kills
     and pauses only: the robot leaves the world at that tick (a paused one is only noticed after
     its lease in a real run, and one that resumes is not let back in)."""
 
     tick: int
-    action: Literal["kill", "pause", "resume", "cut", "restore"]
+    action: Literal["kill", "pause", "resume", "restart", "cut", "restore"]
     target: str
 
 
@@ -199,6 +200,7 @@ class Scenario:
     layouts: dict[str, LayoutConfig] = field(default_factory=dict)
     faults: tuple[FaultConfig, ...] = ()
     lease_ms: int = 3000
+    reconnect_grace_ms: int = 0
     security: SecurityConfig = field(default_factory=SecurityConfig)
     source: str = field(default="<memory>", compare=False)
 
@@ -438,6 +440,7 @@ def _check(scenario: Scenario) -> None:
     for role in ("A", "B", "C"):
         require(role in beacon_of_role, "robots", f"no robot has role beacon-{role}")
     at_least("lease_ms", scenario.lease_ms, 100)
+    at_least("reconnect_grace_ms", scenario.reconnect_grace_ms, 0)
     for i, fault in enumerate(scenario.faults):
         at_least(f"faults[{i}].tick", fault.tick, 0)
         require(

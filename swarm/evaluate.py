@@ -117,6 +117,7 @@ class FixScorer:
         self._truth: dict[int, dict[str, np.ndarray]] = {}
         self._ticks: deque[int] = deque()  # the ticks in _truth, oldest first
         self._pending: list[PoseReport] = []
+        self._known: set[tuple[str, int]] = set()  # (robot, fix index) pending or scored
         self.records: list[FixRecord] = []
         self.unscorable = 0
 
@@ -127,10 +128,18 @@ class FixScorer:
         while self._ticks and self._ticks[0] <= tick - self.history:
             self._truth.pop(self._ticks.popleft(), None)
         waiting, self._pending = self._pending, []
-        return [r for p in waiting for r in self.add_pose(p)]
+        return [r for p in waiting for r in self._score_or_wait(p)]
 
     def add_pose(self, pose: PoseReport) -> list[FixRecord]:
-        """Score a fix now if its truth is in, else keep it until it is."""
+        """Score a fix now if its truth is in, else keep it until it is; a fix sent again
+        (after a reconnection) is scored once."""
+        key = (pose.robot, pose.index)
+        if key in self._known:
+            return []
+        self._known.add(key)
+        return self._score_or_wait(pose)
+
+    def _score_or_wait(self, pose: PoseReport) -> list[FixRecord]:
         truth = self._truth.get(pose.tick)
         if truth is None:
             self._pending.append(pose)

@@ -73,6 +73,8 @@ class Child:
     kind: str  # router | medium | recorder | robot
     popen: subprocess.Popen
     log_path: Path
+    args: list[str] = field(default_factory=list)
+    prefix: list[str] = field(default_factory=list)
     stopping: bool = False
     paused: bool = False
 
@@ -154,6 +156,7 @@ class Launcher:
         self.wall_end: float | None = None
         self.agents = [r.id for r in self.scenario.robots if r.role == "agent"]
         self.pending_faults = sorted(self.scenario.faults, key=lambda f: f.tick)
+        self.restarted: list[dict] = []  # processes replaced by a "restart" fault
 
     # -- processes --------------------------------------------------------------------------
 
@@ -161,13 +164,13 @@ class Launcher:
         """Start ``swarm <args>`` (on another host when ``prefix`` is a shell prefix such as
         ``ip netns exec NAME`` or ``ssh HOST``)."""
         log_path = self.log_dir / f"{name}.log"
-        log = open(log_path, "wb")
+        log = open(log_path, "ab")  # a restarted process appends to its log
         popen = subprocess.Popen(
             [*prefix, sys.executable, "-m", "swarm.cli", *args],
             stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent,
         )
         log.close()
-        child = Child(name, kind, popen, log_path)
+        child = Child(name, kind, popen, log_path, list(args), list(prefix))
         self.children[name] = child
         return child
 
@@ -357,7 +360,16 @@ class Launcher:
         signals = {"kill": signal.SIGKILL, "pause": signal.SIGSTOP, "resume": signal.SIGCONT}
         while self.pending_faults and self.pending_faults[0].tick <= tick:
             fault = self.pending_faults.pop(0)
-            if fault.action in ("cut", "restore"):
+            if fault.action == "restart" and fault.target in self.children:
+                old = self.children[fault.target]
+                old.stopping = True  # replaced on purpose, not a crash
+                old.popen.kill()
+                old.popen.wait()
+                self.restarted.append(old.describe())
+                self._spawn(old.name, old.kind, old.args, old.prefix)
+                self.progress.events.append({"tick": tick, "kind": "fault", "robot": old.name,
+                                             "text": f"restart at tick {tick}", "action": "restart"})
+            elif fault.action in ("cut", "restore"):
                 host = next(h for h in self.hosts.hosts if h.name == fault.target)
                 done = subprocess.run(shlex.split(getattr(host, fault.action)), capture_output=True, text=True, timeout=30)
                 text = f"{fault.action} host {host.name} at tick {tick}" + (f" (failed: {done.stderr.strip()})" if done.returncode else "")
@@ -463,6 +475,7 @@ class Launcher:
             "fixes": [r.to_dict() for r in sorted(self.records, key=lambda r: (r.tick, r.robot))],
             "per_robot": per_robot_table(self.records),
             "processes": [c.describe() for c in self.children.values()],
+            "restarted": self.restarted,
             "crashed": self.crashed,
             "events": self.progress.events,
             "rejections": self.rejection_totals(),

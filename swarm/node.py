@@ -9,6 +9,8 @@ medium's liveliness: ground truth never reaches it, by wiring.
 from __future__ import annotations
 
 import time
+from collections import deque
+from dataclasses import dataclass, field
 
 from . import codec
 from .bus import Bus, BusConfig, open_bus
@@ -19,6 +21,10 @@ from .protocol import make_program
 EXIT_OK, EXIT_NO_SPEC, EXIT_MEDIUM_LOST, EXIT_BUS, EXIT_PROGRAM_FAILED = 0, 4, 5, 6, 7
 #: How long a robot waits for a medium it lost sight of before it stops, seconds.
 MEDIUM_GRACE_S = 10.0
+#: Fixes kept to publish again after the medium was briefly out of reach.
+RESEND_POSES = 8
+#: Batches the medium may send again after a reconnection (it keeps as many).
+RESEND_BATCHES = 16
 
 
 def wait_for_medium(mailbox: Mailbox, timeout_s: float) -> str | None:
@@ -73,6 +79,12 @@ def run_robot(
             return EXIT_NO_SPEC
         program = make_program(spec)
         expected_tick = [0]
+        outbox = Outbox()
+        batch_ends: deque[int] = deque(maxlen=RESEND_BATCHES)  # last ticks of recent batches
+        held: dict[int, tuple] = {}  # batches that arrived ahead of a missing one, by first tick
+
+        def resent(last_tick: int) -> bool:
+            return last_tick in batch_ends
         standing: list = [None]  # its last report sent, whose commitment the medium relies on
 
         def on_inbox(_key: str, payload: bytes) -> None:
@@ -86,18 +98,36 @@ def run_robot(
 
         def handle_inbox(payload: bytes) -> None:
             try:
-                inboxes, answer = codec.decode_inboxes(payload)
+                inboxes, answer, resync = codec.decode_inboxes(payload)
             except codec.CodecError as exc:
                 rejections.reject(exc.reason, str(exc))
                 return
-            if inboxes[0].tick < expected_tick[0]:
-                rejections.reject("stale-tick", f"inbox of tick {inboxes[0].tick} after {expected_tick[0] - 1}")
+            if resync:  # dropped and let in again: it carries on from here, what it missed is gone
+                held.clear()
+                expected_tick[0] = inboxes[0].tick
+            if inboxes[-1].tick < expected_tick[0]:
+                if not resent(inboxes[-1].tick):  # a batch sent again after a reconnection
+                    rejections.reject("stale-tick", f"inbox of tick {inboxes[0].tick} after {expected_tick[0] - 1}")
                 return
+            inboxes = [inbox for inbox in inboxes if inbox.tick >= expected_tick[0]]
+            if inboxes[0].tick > expected_tick[0] > 0:
+                # Ahead of a batch that is still on its way (sent again after a reconnection,
+                # it can arrive after a newer one): hold it until the gap is filled.
+                held[inboxes[0].tick] = (inboxes, answer)
+                return
+            run_batch_of(inboxes, answer)
+            while expected_tick[0] in held:
+                run_batch_of(*held.pop(expected_tick[0]))
+
+        def run_batch_of(inboxes, answer: bool) -> None:
             expected_tick[0] = inboxes[-1].tick + 1
+            batch_ends.append(inboxes[-1].tick)
             for inbox in inboxes:
                 step = program.step(inbox)
                 if step.pose is not None:
-                    bus.put(keys.pose(robot_id), codec.encode_pose(step.pose))
+                    pose = (keys.pose(robot_id), codec.encode_pose(step.pose))
+                    bus.put(*pose)
+                    outbox.poses.append(pose)
                 for event_kind, text in step.events:
                     log.info("%s: %s", event_kind, text)
                     bus.put(keys.event(robot_id), codec.encode_event(inbox.tick, event_kind, robot_id, text))
@@ -107,9 +137,12 @@ def run_robot(
                     if promise is None or promise.standing_until < inbox.tick or not step.report.acts_as(promise):
                         raise RuntimeError(f"the program broke its commitment at tick {inbox.tick}")
                     continue
-                for seq, burst in enumerate(step.report.bursts):
-                    bus.put(keys.tx(burst.channel, robot_id), codec.encode_burst(robot_id, inbox.tick, seq, burst))
-                bus.put(keys.report(robot_id), codec.encode_report(step.report))
+                answer_out = [(keys.tx(burst.channel, robot_id), codec.encode_burst(robot_id, inbox.tick, seq, burst))
+                              for seq, burst in enumerate(step.report.bursts)]
+                answer_out.append((keys.report(robot_id), codec.encode_report(step.report)))
+                for key, data in answer_out:
+                    bus.put(key, data)
+                outbox.answer = answer_out
                 standing[0] = step.report
 
         bus.subscribe(keys.rx(robot_id), on_inbox)
@@ -117,7 +150,7 @@ def run_robot(
         bus.serve(keys.introspect(robot_id), lambda _k: codec.encode_names("introspect", bus.subscriptions))
         bus.declare_token(keys.alive("robot", robot_id))
         log.info("ready as %s", spec.role)
-        code = serve(log, mailbox, rejections, medium_grace_s)
+        code = serve(log, mailbox, rejections, medium_grace_s, lambda: outbox.resend(bus))
         counts = dict(rejections.counts)
         if program.rejected_readings:
             counts["bad-reading"] = program.rejected_readings
@@ -127,7 +160,20 @@ def run_robot(
         return code
 
 
-def serve(log, mailbox: Mailbox, rejections: Rejections, medium_grace_s: float) -> int:
+@dataclass
+class Outbox:
+    """What a robot sent last: its answer to the tick it was last asked, and its latest fixes,
+    to send again when the medium comes back after a short absence (they may have been lost)."""
+
+    answer: list[tuple[str, bytes]] = field(default_factory=list)
+    poses: deque = field(default_factory=lambda: deque(maxlen=RESEND_POSES))
+
+    def resend(self, bus: Bus) -> None:
+        for key, data in [*self.answer, *self.poses]:
+            bus.put(key, data)
+
+
+def serve(log, mailbox: Mailbox, rejections: Rejections, medium_grace_s: float, on_medium_back) -> int:
     """The robot's main thread: signals, control and the medium's liveliness, until it stops."""
     medium_lost_at = None
     while True:
@@ -148,8 +194,9 @@ def serve(log, mailbox: Mailbox, rejections: Rejections, medium_grace_s: float) 
                 log.warning("lost sight of the medium; waiting up to %.0f s for it", medium_grace_s)
                 medium_lost_at = time.monotonic()
             elif item[1] and medium_lost_at is not None:
-                log.info("the medium is back")
+                log.info("the medium is back; sending again what it may have missed")
                 medium_lost_at = None
+                on_medium_back()
             continue
         if kind == "control":
             try:

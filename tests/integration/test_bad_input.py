@@ -33,9 +33,11 @@ def test_bad_input_is_rejected_counted_and_changes_nothing(swarm_launch, bus_to)
     }
     for key, payload in bad_for_medium.values():
         bus.put(key, payload)
-    nan_inbox = Inbox(tick=0, channel=1, sources=(Source("A", "A", 2),), readings=np.array([[np.nan] * 5, [-np.inf] * 5]))
+    # Well formed but for a tick long past that ended no batch it had (the same batch sent again
+    # after a reconnection is recognised and ignored; this is not that).
+    nan_inbox = Inbox(tick=5, channel=1, sources=(Source("A", "A", 2),), readings=np.array([[np.nan] * 5, [-np.inf] * 5]))
     for payload in (b"junk", codec.encode_inbox(nan_inbox)[:10], codec.encode_inbox(nan_inbox)):
-        bus.put(keys.rx("r1"), payload)  # the last one is well formed but from a tick long past
+        bus.put(keys.rx("r1"), payload)
     assert run.wait_finished(timeout_s=120)
     assert run.stop() == 0  # nobody died of it
 

@@ -118,3 +118,24 @@ def test_a_bad_scenario_exits_2_naming_the_key_and_starts_nothing(tmp_path):
     assert done.returncode == 2
     assert "radio.sigma" in done.stderr and str(bad) in done.stderr
     assert not (tmp_path / "s.rrd").exists()
+
+
+def test_a_router_restart_within_the_grace_period_is_survived_and_changes_nothing(swarm_launch):
+    overrides = ["agent.fixes=6", "reconnect_grace_ms=8000",
+                 'faults=[{tick = 300, action = "restart", target = "router"}]']
+    run = swarm_launch(overrides=overrides, realtime=1.0)  # paced: the restart lands mid-run
+    assert run.wait_finished(timeout_s=180)
+    assert run.stop() == 0
+    summary = run.summary
+    assert summary["state"] == "finished" and not summary["crashed"]
+    assert [p["name"] for p in summary["restarted"]] == ["router"]
+    assert not [e for e in summary["events"] if e["kind"] == "robot-lost"]
+    assert not summary["rejections"]  # what was sent again was recognised as such
+    # Nobody was dropped, so the run is exactly the batch simulator's.
+    from swarm.config import load_scenario
+    from swarm.sim import run_batch
+
+    batch = run_batch(load_scenario(overrides=overrides))
+    key = lambda f: (f["tick"], f["robot"])  # noqa: E731
+    assert sorted(summary["fixes"], key=key) == sorted((r.to_dict() for r in batch.fixes), key=key)
+    assert rrd_verifies(run.record)

@@ -67,10 +67,11 @@ def test_pose_golden_bytes():
 
 def test_a_batch_of_inboxes_comes_back_in_tick_order_and_gaps_are_refused():
     batch = [Inbox(7, 1, (Source("A", "A", 1),), np.array([[0.5, 0.25]])), Inbox(8), Inbox(9, lost=("B",))]
-    back, answer = codec.decode_inboxes(codec.encode_inboxes(batch))
-    assert answer and [i.tick for i in back] == [7, 8, 9] and back[2].lost == ("B",)
+    back, answer, resync = codec.decode_inboxes(codec.encode_inboxes(batch))
+    assert answer and not resync and [i.tick for i in back] == [7, 8, 9] and back[2].lost == ("B",)
     assert back[0].readings.tolist() == [[0.5, 0.25]]
     assert codec.decode_inboxes(codec.encode_inboxes(batch, answer=False))[1] is False
+    assert codec.decode_inboxes(codec.encode_inboxes(batch, resync=True))[2] is True
     assert [i.tick for i in codec.decode_inboxes(GOLDEN_INBOX)[0]] == [5]  # a single inbox is a batch of one
     with pytest.raises(codec.CodecError, match="consecutive"):
         codec.decode_inboxes(codec.encode_inboxes([Inbox(7), Inbox(9)]))
