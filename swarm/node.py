@@ -1,9 +1,11 @@
 """The robot process: a thin shell that moves messages between Zenoh and a robot program.
 
-It asks the medium for its :class:`RobotSpec`, then for every Inbox on its rx key steps the
-program and publishes the tick's bursts (``tx/<channel>/<id>``), any fix (``pose/<id>``) and
-its report (``report/<id>``). It subscribes to nothing else but the run's control key and the
-medium's liveliness: ground truth never reaches it, by wiring.
+It asks the medium for its :class:`RobotSpec`, then for every batch of inboxes on its rx key
+(one per tick it was asked, or the ticks it had committed to) steps the program through each,
+publishes any fix (``pose/<id>``) and events, checks the program kept its commitment, and
+answers the last tick with its bursts (``tx/<channel>/<id>``) and report (``report/<id>``).
+It subscribes to nothing else but the run's control key and the medium's liveliness: ground
+truth never reaches it, by wiring.
 """
 
 from __future__ import annotations
