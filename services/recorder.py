@@ -7,8 +7,8 @@ timelines, ``sim_time`` (seconds of simulated time) and ``tick``. Entity paths:
 ==========================================  ==================================================
 ``/world/beacons/<id>``                     Points3D, a beacon's true position, labelled; with
                                             AnyValues ``position`` (float64 x, y, z), ``role``
-``/world/robots/<id>/truth``                Points3D, true position, every tick
-``/world/robots/<id>/truth/heading``        Arrows3D, true heading, every tick
+``/world/robots/<id>/truth``                Points3D, true position (every 10 ticks and each fix)
+``/world/robots/<id>/truth/heading``        Arrows3D, true heading (same ticks)
 ``/world/robots/<id>/trail``                LineStrips3D, the path so far, at each fix
 ``/world/robots/<id>/estimate``             Points3D, each fix's estimated position
 ``/world/robots/<id>/estimate/heading``     Arrows3D, each fix's estimated heading
