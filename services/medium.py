@@ -97,6 +97,7 @@ class Medium:
         self.pending: dict[str, list[Inbox]] = {}
         self.needed: set[str] = set()  # robots whose fresh report the current tick waits for
         self.membership_changed_at: int | None = None
+        self.ended = False  # the run is over: robots now leave because they were told to
         #: Robots whose token went less than ``grace_s`` ago, and since when.
         self.grace_s = scenario.reconnect_grace_ms / 1000.0
         self.going: dict[str, float] = {}
@@ -196,6 +197,8 @@ class Medium:
                 self.rejections.reject("rejoin", f"beacon {name} came back after it was dropped; not let in")
             else:
                 self.alive_robots.add(name)
+        elif self.ended:
+            self.alive_robots.discard(name)  # leaving after the end of the run is no loss
         elif name in self.alive_robots and self.grace_s > 0 and name not in self.going:
             self.going[name] = time.monotonic()  # dropped only if not back within the grace period
         elif name in self.alive_robots:
@@ -391,6 +394,8 @@ class Medium:
         if latencies:
             p50, p99 = np.percentile(latencies, [50, 99])
             timing.update(p50_ms=1e3 * float(p50), p99_ms=1e3 * float(p99))
+        with self._lock:
+            self.ended = True
         self.event(state, "medium", detail, rejections=dict(self.rejections.counts), timing=timing)
         self.status(state, detail)
         self.log.info("%s at tick %d: %s", state, self.world.tick, detail)
