@@ -53,21 +53,25 @@ class Keys:
         """``swarm/<run>``."""
         return f"{PREFIX}/{self.run}"
 
+    def _key(self, *parts: str, what: str = "name") -> str:
+        """``swarm/<run>/<parts...>``; the last part is a name (or ``*``, any)."""
+        *head, last = parts
+        return "/".join([self.root, *head, last if last == "*" else _name(last, what)])
+
     def rx(self, robot: str = "*") -> str:
-        return f"{self.root}/rx/{robot if robot == '*' else _name(robot, 'robot')}"
+        return self._key("rx", robot, what="robot")
 
     def report(self, robot: str = "*") -> str:
-        return f"{self.root}/report/{robot if robot == '*' else _name(robot, 'robot')}"
+        return self._key("report", robot, what="robot")
 
     def tx(self, channel: int | str = "*", robot: str = "*") -> str:
-        ch = channel if channel == "*" else str(int(channel))
-        return f"{self.root}/tx/{ch}/{robot if robot == '*' else _name(robot, 'robot')}"
+        return self._key("tx", channel if channel == "*" else str(int(channel)), robot, what="robot")
 
     def pose(self, robot: str = "*") -> str:
-        return f"{self.root}/pose/{robot if robot == '*' else _name(robot, 'robot')}"
+        return self._key("pose", robot, what="robot")
 
     def spec(self, robot: str = "*") -> str:
-        return f"{self.root}/spec/{robot if robot == '*' else _name(robot, 'robot')}"
+        return self._key("spec", robot, what="robot")
 
     @property
     def truth(self) -> str:
@@ -82,15 +86,15 @@ class Keys:
         return f"{self.root}/control"
 
     def event(self, source: str = "*") -> str:
-        return f"{self.root}/event/{source if source == '*' else _name(source, 'source')}"
+        return self._key("event", source, what="source")
 
     def introspect(self, name: str = "*") -> str:
-        return f"{self.root}/introspect/{name if name == '*' else _name(name, 'name')}"
+        return self._key("introspect", name)
 
     def alive(self, kind: str = "*", name: str = "*") -> str:
         if kind not in ("*", "robot", "service"):
             raise KeyExprError(f"liveliness kind {kind!r} is neither robot nor service")
-        return f"{self.root}/alive/{kind}/{name if name == '*' else _name(name, 'name')}"
+        return self._key("alive", kind, name)
 
     @property
     def everything(self) -> str:
