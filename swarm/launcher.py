@@ -516,17 +516,23 @@ def spawn_viewer(out=sys.stdout) -> str | None:
     return url
 
 
-def print_progress(launcher: Launcher, stream=sys.stderr, _state={"last": 0.0}) -> None:
-    """One progress line: fixes done / expected and the tick, redrawn on a terminal."""
-    now = time.monotonic()
-    tty = stream.isatty()
-    if now - _state["last"] < (0.2 if tty else 2.0):
-        return
-    _state["last"] = now
-    done = len(launcher.records)
-    line = f"[swarm {launcher.run_id}] tick {launcher.progress.tick:>7}  fixes {done}/{launcher.fixes_expected}"
-    stream.write(("\r" + line) if tty else (line + "\n"))
-    stream.flush()
+class ProgressLine:
+    """One progress line (fixes done / expected, tick), redrawn on a terminal and printed at
+    most every 2 s otherwise; call it with the launcher as status arrives."""
+
+    def __init__(self, stream=sys.stderr) -> None:
+        self.stream = stream
+        self.last = 0.0
+
+    def __call__(self, launcher: Launcher) -> None:
+        now = time.monotonic()
+        tty = self.stream.isatty()
+        if now - self.last < (0.2 if tty else 2.0):
+            return
+        self.last = now
+        text = f"[swarm {launcher.run_id}] tick {launcher.progress.tick:>7}  fixes {len(launcher.records)}/{launcher.fixes_expected}"
+        self.stream.write(("\r" + text) if tty else (text + "\n"))
+        self.stream.flush()
 
 
 def launch(
@@ -556,7 +562,7 @@ def launch(
         launcher.start(announce=lambda: print(
             f"swarm: run {launcher.run_id} on {launcher.endpoint}: {launcher.scenario.name}, "
             f"{n} robots + router, medium, recorder; logs in {launcher.log_dir}", file=out, flush=True))
-        ok = launcher.wait_finished(on_progress=print_progress)
+        ok = launcher.wait_finished(on_progress=ProgressLine())
         if sys.stderr.isatty():
             sys.stderr.write("\n")
         if not ok:
