@@ -18,7 +18,6 @@ from pathlib import Path
 
 from .bus import DEFAULT_ENDPOINT, BusConfig
 from .config import ScenarioError, load_scenario
-from .security import read_credentials
 
 EXIT_USAGE = 2
 
@@ -56,6 +55,8 @@ def _router_config(args, listen: tuple[str, ...]) -> BusConfig:
     acl = None if args.acl is None else Path(args.acl).read_text()
     user = password = None
     if getattr(args, "credentials", None):
+        from .security import read_credentials  # only secured runs pay for its imports
+
         creds = read_credentials(args.credentials)
         user, password = creds.user, creds.password
     links = tuple(c for c in (getattr(args, "connect", None) or ()) if not c.startswith("rerun"))
@@ -78,6 +79,8 @@ def _split_connect(args) -> tuple[tuple[str, ...], list[str]]:
 def _bus_config(args) -> BusConfig:
     user = password = None
     if args.credentials:
+        from .security import read_credentials  # only secured runs pay for its imports
+
         creds = read_credentials(args.credentials)
         user, password = creds.user, creds.password
     return BusConfig(connect=_split_connect(args)[0], lease_ms=args.lease_ms, user=user, password=password,

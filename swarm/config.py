@@ -23,7 +23,6 @@ import tomllib
 import types
 import typing
 from dataclasses import MISSING, dataclass, field, fields, is_dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
@@ -519,6 +518,8 @@ def _replace_source(scenario: Scenario, source: str) -> Scenario:
 
 def scenario_text(name: str = DEFAULT_SCENARIO) -> str:
     """The text of a scenario shipped with the package (``demo``, ``paper-noise``, ...)."""
+    from importlib import resources  # here, not at the top: it pulls in tempfile, shutil, bz2, lzma
+
     return resources.files("swarm.scenarios").joinpath(f"{name}.toml").read_text()
 
 

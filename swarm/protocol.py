@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .config import BEACON_ROLE_NAMES, Scenario, signal_model
-from .estimators import BEACON_ROLES, BeaconObservation, Fix, Measurement, get_estimator, surveyed
+from .estimators import BEACON_ROLES, BeaconObservation, Fix, Measurement, get_estimator
 from .messages import FOREVER, RADIO_OFF, Burst, Inbox, PoseReport, Report, RobotSpec
 from .rng import Stream, name_key
 from .survey import SurveyError, beacon_coordinates
@@ -160,7 +160,7 @@ class BeaconProgram:
             if pending:
                 return self.spec.beacon_channels[pending[0]], ()
         measurement = Measurement(self.spec.layout, self._model, {r: a.observation() for r, a in self._located.items()})
-        fix = surveyed.estimate(measurement, planar=self.spec.agent.planar, initial=self.prior, roles=tuple(self.others))
+        fix = get_estimator("surveyed")(measurement, planar=self.spec.agent.planar, initial=self.prior, roles=tuple(self.others))
         self.phase = "serve"
         if fix.ok:
             self.coordinates = tuple(float(v) for v in fix.position)

@@ -13,9 +13,12 @@ arithmetic, which wraps modulo 2**64 as the algorithm requires.
 
 from __future__ import annotations
 
-import hashlib
-
 import numpy as np
+
+try:  # CPython's built-in BLAKE2; ``hashlib`` would load OpenSSL (~3.6 MiB per process) to reach it
+    from _blake2 import blake2b
+except ImportError:  # other interpreters
+    from hashlib import blake2b
 
 _GAMMA = np.uint64(0x9E3779B97F4A7C15)
 _MUL1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -26,7 +29,7 @@ _TWO_POW_M53 = 2.0**-53
 
 def name_key(name: str) -> int:
     """A stable 64-bit key for a name (robot id, stream name); unlike ``hash()``, never salted."""
-    return int.from_bytes(hashlib.blake2b(name.encode(), digest_size=8).digest(), "little")
+    return int.from_bytes(blake2b(name.encode(), digest_size=8).digest(), "little")
 
 
 def _mix(z: np.ndarray) -> np.ndarray:

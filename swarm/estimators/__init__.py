@@ -3,28 +3,27 @@
 ``paper`` is the seed paper's closed form; ``surveyed`` is the joint maximum likelihood with
 beacons' coordinates known; ``ml`` is the maximum likelihood without them (the paper's
 robot-only setting). Look one up by name with :func:`get_estimator`.
+
+Each estimator module is imported when it is first asked for: a robot process runs one
+localizer, and every module it never imports is memory it does not pay for 64 times over.
 """
 
+import importlib
 from collections.abc import Callable
 
-from . import ml, paper, surveyed
 from .base import BEACON_ROLES, REASONS, BeaconObservation, Fix, Measurement
 
 Estimator = Callable[..., Fix]
 
-ESTIMATORS: dict[str, Estimator] = {
-    paper.METHOD: paper.estimate,
-    surveyed.METHOD: surveyed.estimate,
-    ml.METHOD: ml.estimate,
-}
+#: The localizer names a scenario may pick; each is the module ``swarm.estimators.<name>``.
+LOCALIZERS = ("paper", "ml", "surveyed")
 
 
 def get_estimator(name: str) -> Estimator:
-    """The estimator called ``name`` (one of :data:`ESTIMATORS`)."""
-    try:
-        return ESTIMATORS[name]
-    except KeyError:
-        raise ValueError(f"unknown localizer {name!r}; known: {sorted(ESTIMATORS)}") from None
+    """The estimator called ``name`` (one of :data:`LOCALIZERS`): its module's ``estimate``."""
+    if name not in LOCALIZERS:
+        raise ValueError(f"unknown localizer {name!r}; known: {sorted(LOCALIZERS)}")
+    return importlib.import_module(f"{__name__}.{name}").estimate
 
 
-__all__ = ["BEACON_ROLES", "ESTIMATORS", "REASONS", "BeaconObservation", "Estimator", "Fix", "Measurement", "get_estimator"]
+__all__ = ["BEACON_ROLES", "LOCALIZERS", "REASONS", "BeaconObservation", "Estimator", "Fix", "Measurement", "get_estimator"]
