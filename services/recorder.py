@@ -344,9 +344,14 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
                     (robots_alive.add if item[1] else robots_alive.discard)(item[2])
                     continue
                 kind, payload = item[0], item[1]
-                if kind == "signal" or kind == "control":
+                if kind == "signal":
                     # After a finished run, wait briefly for fixes still in flight; else stop now.
                     stop_at = stop_at or time.monotonic() + (DRAIN_TIMEOUT_S if recorder.finished else 0.0)
+                    continue
+                if kind == "control":
+                    # The launcher's shutdown and the medium's final status come from different
+                    # sessions and may arrive in either order: wait (bounded) for both.
+                    stop_at = stop_at or time.monotonic() + DRAIN_TIMEOUT_S
                     continue
                 try:
                     if kind == "truth":
