@@ -134,6 +134,8 @@ def build_parser() -> argparse.ArgumentParser:
     _bus_args(p)
     p.add_argument("--id", required=True, help="the robot's id in the scenario")
 
+    sub.add_parser("spawner", help="(internal) fork robot processes for the launcher (swarm/spawner.py)")
+
     p = sub.add_parser("recorder", help="record a run to .rrd (--connect rerun+http://... also streams to a viewer)")
     _bus_args(p)
     p.add_argument("--output", required=True)
@@ -183,6 +185,10 @@ def main(argv: list[str] | None = None) -> int:
             from .node import run_robot
 
             return run_robot(args.run, args.id, _bus_config(args))
+        if args.command == "spawner":
+            from .spawner import serve_spawner
+
+            return serve_spawner()
         if args.command == "recorder":
             from services.recorder import run_recorder
 

@@ -12,7 +12,6 @@ only the launcher, which stops them in that order) and die with the launcher if 
 
 from __future__ import annotations
 
-import ctypes
 import json
 import os
 import platform
@@ -33,9 +32,10 @@ from .bus import Bus, BusConfig
 from .config import Scenario, ScenarioError, load_scenario
 from .evaluate import FixRecord, FixScorer, format_table, per_robot_table
 from .keys import Keys, KeyExprError
-from .process import Mailbox
+from .process import Mailbox, die_with_parent
 from .hosts import load_hosts
 from .security import make_tls, read_credentials, write_run_security
+from .spawner import SpawnedProcess, Spawner
 
 #: Grace periods of the shutdown sequence, seconds.
 EXIT_GRACE_S = 2.0
@@ -48,14 +48,6 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 #: ``router``: a separate router process every process connects to. ``embedded``: the medium's
 #: own session is the router, which saves a hop and a process on every message of a tick.
 TRANSPORTS = ("router", "embedded")
-
-
-def _die_with_parent() -> None:  # runs in the child between fork and exec
-    os.setsid()
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
 
 
 def free_port() -> int:
@@ -71,7 +63,7 @@ class Child:
 
     name: str
     kind: str  # router | medium | recorder | robot
-    popen: subprocess.Popen
+    process: subprocess.Popen | SpawnedProcess
     log_path: Path
     args: list[str] = field(default_factory=list)
     prefix: list[str] = field(default_factory=list)
@@ -80,10 +72,10 @@ class Child:
 
     @property
     def exit_code(self) -> int | None:
-        return self.popen.poll()
+        return self.process.poll()
 
     def describe(self) -> dict:
-        return {"name": self.name, "kind": self.kind, "pid": self.popen.pid, "exit_code": self.popen.poll()}
+        return {"name": self.name, "kind": self.kind, "pid": self.process.pid, "exit_code": self.process.poll()}
 
     def log_tail(self, lines: int = 15) -> str:
         try:
@@ -146,6 +138,7 @@ class Launcher:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.endpoint = ""
         self.children: dict[str, Child] = {}
+        self.spawners: dict[tuple[str, ...], Spawner] = {}  # one per host prefix, forks its robots
         self.bus: Bus | None = None
         self.mailbox = Mailbox()
         self.scorer = FixScorer(self.scenario.dt_s)
@@ -162,15 +155,21 @@ class Launcher:
 
     def _spawn(self, name: str, kind: str, args: list[str], prefix: list[str] = ()) -> Child:
         """Start ``swarm <args>`` (on another host when ``prefix`` is a shell prefix such as
-        ``ip netns exec NAME`` or ``ssh HOST``)."""
-        log_path = self.log_dir / f"{name}.log"
-        log = open(log_path, "ab")  # a restarted process appends to its log
-        popen = subprocess.Popen(
-            [*prefix, sys.executable, "-m", "swarm.cli", *args],
-            stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent,
-        )
-        log.close()
-        child = Child(name, kind, popen, log_path, list(args), list(prefix))
+        ``ip netns exec NAME`` or ``ssh HOST``). Robots are forked by that host's spawner
+        (:mod:`swarm.spawner`); the services start as fresh interpreters."""
+        log_path = self.log_dir / f"{name}.log"  # a restarted process appends to its log
+        if kind == "robot":
+            key = tuple(prefix)
+            if key not in self.spawners:
+                self.spawners[key] = Spawner(list(prefix), self.log_dir / f"spawner-{len(self.spawners)}.log")
+            process = self.spawners[key].spawn(name, list(args), log_path)
+        else:
+            with open(log_path, "ab") as log:
+                process = subprocess.Popen(
+                    [*prefix, sys.executable, "-m", "swarm.cli", *args],
+                    stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, preexec_fn=die_with_parent,
+                )
+        child = Child(name, kind, process, log_path, list(args), list(prefix))
         self.children[name] = child
         return child
 
@@ -346,9 +345,11 @@ class Launcher:
             self.poll(0.25)
             if on_progress:
                 on_progress(self)
+        # The last fixes and the medium's closing event (timing, rejection counts) travel on other
+        # keys than its final status, from other sessions, and may arrive just after it.
         drain_until = time.monotonic() + DRAIN_TIMEOUT_S
-        while time.monotonic() < drain_until and not all(
-            self.scorer.scored(r) >= n for r, n in self.progress.fixes.items()
+        while time.monotonic() < drain_until and not (
+            self.progress.timing and all(self.scorer.scored(r) >= n for r, n in self.progress.fixes.items())
         ):
             self.poll(0.1)
         return True
@@ -363,8 +364,8 @@ class Launcher:
             if fault.action == "restart" and fault.target in self.children:
                 old = self.children[fault.target]
                 old.stopping = True  # replaced on purpose, not a crash
-                old.popen.kill()
-                old.popen.wait()
+                old.process.kill()
+                old.process.wait()
                 self.restarted.append(old.describe())
                 self._spawn(old.name, old.kind, old.args, old.prefix)
                 self.progress.events.append({"tick": tick, "kind": "fault", "robot": old.name,
@@ -386,7 +387,7 @@ class Launcher:
         """Send ``signum`` to process ``name`` (a robot id, ``medium``, ``recorder``, ``router``)."""
         child = self.children[name]  # a fault, not a stop: if it exits, it is reported as crashed
         child.paused = signum == signal.SIGSTOP or (child.paused and signum != signal.SIGCONT)
-        os.kill(child.popen.pid, signum)
+        os.kill(child.process.pid, signum)
 
     # -- stopping -----------------------------------------------------------------------------
 
@@ -414,6 +415,8 @@ class Launcher:
             self.poll(0.0)
             self.bus.close()
         self._stop_group([c for c in self.children.values() if c.kind == host], terminate=True)
+        for spawner in self.spawners.values():
+            spawner.close()
         self.poll(0.0)
         return EXIT_FAILED if (self.crashed or self.progress.state != "finished") else EXIT_OK
 
@@ -423,20 +426,20 @@ class Launcher:
         for child in group:
             child.stopping = True
             if child.paused:
-                os.kill(child.popen.pid, signal.SIGCONT)
+                os.kill(child.process.pid, signal.SIGCONT)
             if terminate and child.exit_code is None:
-                child.popen.send_signal(signal.SIGTERM)
+                child.process.send_signal(signal.SIGTERM)
         for sig, wait_s in ((None, grace), (signal.SIGTERM, TERM_GRACE_S), (signal.SIGKILL, TERM_GRACE_S)):
             running = [c for c in group if c.exit_code is None]
             if not running:
                 return
             if sig is not None:
                 for child in running:
-                    child.popen.send_signal(sig)
+                    child.process.send_signal(sig)
             deadline = time.monotonic() + wait_s
             for child in running:
                 try:
-                    child.popen.wait(max(0.0, deadline - time.monotonic()))
+                    child.process.wait(max(0.0, deadline - time.monotonic()))
                 except subprocess.TimeoutExpired:
                     pass
 
@@ -589,7 +592,7 @@ def launch(
     )
     for crash in launcher.crashed:
         child = launcher.children[crash["name"]]
-        print(f"swarm: {crash['kind']} {crash['name']} (pid {child.popen.pid}) exited with code {crash['exit_code']}; log: {child.log_path}", file=out)
+        print(f"swarm: {crash['kind']} {crash['name']} (pid {child.process.pid}) exited with code {crash['exit_code']}; log: {child.log_path}", file=out)
     if interrupted:
         return EXIT_INTERRUPTED
     return code

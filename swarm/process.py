@@ -1,8 +1,9 @@
 """What every swarm process shares: one mailbox for its main thread, clean stop on signals, a
-watchdog, and counted, rate-limited rejection of bad input."""
+watchdog, dying with its parent, and counted, rate-limited rejection of bad input."""
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import os
 import queue
@@ -17,6 +18,19 @@ from typing import Any
 STOP_GRACE_S = 4.0
 #: A rejection kind is logged at most once per this many seconds.
 REJECTION_LOG_INTERVAL_S = 5.0
+
+
+def die_with_parent() -> None:
+    """Start a session of its own (a terminal's Ctrl-C reaches only the launcher, which stops
+    everyone in order) and get SIGTERM when the parent dies. Runs in a fresh child process."""
+    parent = os.getppid()
+    os.setsid()
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        return
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        os.kill(os.getpid(), signal.SIGTERM)
 
 
 def setup_logging(name: str) -> logging.Logger:

@@ -54,7 +54,7 @@ class SwarmRun:
 
     def pid(self, name: str) -> int:
         """Process id of a robot, ``medium``, ``recorder`` or ``router``."""
-        return self.launcher.children[name].popen.pid
+        return self.launcher.children[name].process.pid
 
     def wait_for_fixes(self, n: int, robot: str | None = None, timeout_s: float = 60.0) -> list[FixRecord]:
         """Wait until ``n`` fixes (of ``robot``, or in all) are in; returns them."""

@@ -11,7 +11,9 @@ For each N it measures, side by side in one run on this machine:
 
 Figures: ticks per second, real-time factor (sim seconds per wall second), tick latency p50/p99
 (inboxes sent -> every report in), CPU seconds per robot-tick, RSS per robot process, and for the
-runtime the medium's and the recorder's RSS; plus the ratios runtime/null and null/naive.
+runtime the start time (launch -> every process up), each robot's PSS (its share of pages it
+shares with the other robots: they are forked by one spawner, see swarm/spawner.py) and the
+medium's and the recorder's RSS; plus the ratios runtime/null and null/naive.
 Timing figures belong here, never in tests (the machine is shared and noisy).
 
     python tools/bench_runtime.py [--quick | --max] [--json PATH]
@@ -80,20 +82,31 @@ def rss_mib(pid: int, field: str = "VmRSS:") -> float:
     return float("nan")
 
 
+def pss_mib(pid: int) -> float:
+    """Proportional set size: resident pages, each shared page divided among its sharers."""
+    for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
+        if line.startswith("Pss:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
 def measure_runtime(n: int, ticks: int, transport: str, workdir: Path) -> dict:
     """Run the real swarm; figures from the medium's timing and /proc of every process."""
     path = workdir / f"bench-{n}.toml"
     path.write_text(scenario_toml(n, ticks))
     launcher = Launcher(path, record=workdir / f"bench-{n}-{transport}.rrd", transport=transport, log_dir=workdir / f"logs-{n}")
     try:
+        began = time.monotonic()
         launcher.start(timeout_s=120)
-        robots = [c.popen.pid for c in launcher.children.values() if c.kind == "robot"]
+        start_s = time.monotonic() - began
+        robots = [c.process.pid for c in launcher.children.values() if c.kind == "robot"]
         cpu_start = sum(cpu_seconds(p) for p in robots)
         ok = launcher.wait_finished(timeout_s=600)
         cpu = sum(cpu_seconds(p) for p in robots) - cpu_start
         rss = [rss_mib(p) for p in robots]
-        medium_rss = rss_mib(launcher.children["medium"].popen.pid)
-        recorder_rss = rss_mib(launcher.children["recorder"].popen.pid)
+        pss = [pss_mib(p) for p in robots]
+        medium_rss = rss_mib(launcher.children["medium"].process.pid)
+        recorder_rss = rss_mib(launcher.children["recorder"].process.pid)
     finally:
         launcher.stop()
     timing = launcher.progress.timing
@@ -104,7 +117,8 @@ def measure_runtime(n: int, ticks: int, transport: str, workdir: Path) -> dict:
         "ticks_per_s": timing["ticks_per_s"], "rtf": timing["ticks_per_s"] * DT_S,
         "p50_ms": timing["p50_ms"], "p99_ms": timing["p99_ms"],
         "cpu_s_per_robot_tick": cpu / (n * timing["ticks"]),
-        "rss_mib_robot": float(np.mean(rss)), "rss_mib_medium": medium_rss, "rss_mib_recorder": recorder_rss,
+        "rss_mib_robot": float(np.mean(rss)), "pss_mib_robot": float(np.mean(pss)),
+        "rss_mib_medium": medium_rss, "rss_mib_recorder": recorder_rss, "start_s": start_s,
     }
 
 
@@ -221,7 +235,8 @@ def format_row(row: dict) -> str:
         ratio = f"{row['ratio_to_naive']:.2f} x naive"
     extra = ""
     if row["pattern"] == "runtime":
-        extra = f"  (medium {row['rss_mib_medium']:.0f} MiB, recorder {row['rss_mib_recorder']:.0f} MiB)"
+        extra = (f"  (started in {row['start_s']:.1f} s; robot PSS {row['pss_mib_robot']:.1f} MiB; "
+                 f"medium {row['rss_mib_medium']:.0f} MiB, recorder {row['rss_mib_recorder']:.0f} MiB)")
     return (f"{row['n']:>4} {row['pattern']:<8} {row['ticks_per_s']:>8.0f} {row['rtf']:>5.2f} {row['p50_ms']:>7.2f} "
             f"{row['p99_ms']:>7.2f} {1e6 * row['cpu_s_per_robot_tick']:>9.0f} {row['rss_mib_robot']:>7.1f} {ratio:>28}{extra}")
 

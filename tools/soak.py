@@ -33,7 +33,7 @@ def soak(n: int, ticks: int, workdir: Path) -> dict:
     launcher = Launcher(path, record=workdir / "soak.rrd", transport="embedded", log_dir=workdir / "logs")
     try:
         launcher.start(timeout_s=120)
-        pids = {name: child.popen.pid for name, child in launcher.children.items()}
+        pids = {name: child.process.pid for name, child in launcher.children.items()}
         time.sleep(1.0)  # let every process reach its steady state before the first sample
         start = {name: rss_mib(pid) for name, pid in pids.items()}
         ok = launcher.wait_finished(timeout_s=3600)
