@@ -59,8 +59,12 @@ ARROW_M = 0.3
 #: Keep every this many ticks of a robot's path in its trail, and that many points at most.
 TRAIL_EVERY = 5
 TRAIL_POINTS = 400
-#: True poses are buffered and sent as columns every this many ticks (and at the end).
-TRUTH_BATCH_TICKS = 50
+#: Rows are gathered into chunks over this many wall seconds: true poses by the recorder (sent
+#: as columns), every other log call by the file stream's batcher. rerun-sdk keeps an index
+#: entry per chunk (the .rrd footer, ~5 KB each here) until the file is closed, so the recorder's
+#: memory grows with the number of chunks; 2 s chunks grow it ~6x slower than 50-tick truth
+#: batches and rerun's 200 ms default did (16 robots: 68 -> ~18 MiB per 20k ticks).
+CHUNK_S = 2.0
 #: On shutdown, wait at most this long for fixes the medium counted but that have not arrived
 #: (the launcher's grace for the recorder is longer).
 DRAIN_TIMEOUT_S = 2.0
@@ -150,7 +154,7 @@ class Recorder:
         self._series: set[str] = set()
         self._truth_ticks: dict[str, list[int]] = {}
         self._truth_poses: dict[str, list[np.ndarray]] = {}
-        self._truth_flushed = -TRUTH_BATCH_TICKS
+        self._truth_sent_at = time.monotonic()
         self._last_truth = -1
 
     def at(self, tick: int) -> None:
@@ -191,7 +195,7 @@ class Recorder:
                 trail = self.trails.setdefault(rid, [])
                 trail.append([float(v) for v in pose[:3]])
                 del trail[:-TRAIL_POINTS]
-        if tick - self._truth_flushed >= TRUTH_BATCH_TICKS:
+        if time.monotonic() - self._truth_sent_at >= CHUNK_S:
             self.flush_truth()
         for record in self.scorer.add_truth(tick, ids, poses):
             self.fix(record)
@@ -199,6 +203,7 @@ class Recorder:
     def flush_truth(self) -> None:
         """Send the buffered true poses as columns: one call per robot per batch of ticks, not
         two log calls per robot per tick (which is what limits the recorder at 64 robots)."""
+        self._truth_sent_at = time.monotonic()
         for rid, ticks in self._truth_ticks.items():
             if not ticks:
                 continue
@@ -211,7 +216,6 @@ class Recorder:
             vectors = ARROW_M * np.stack([np.cos(poses[:, 3]), np.sin(poses[:, 3]), np.zeros(len(ticks))], axis=1)
             self.rec.send_columns(f"{base}/truth/heading", indexes=indexes,
                                   columns=rr.Arrows3D.columns(origins=poses[:, :3], vectors=vectors))
-            self._truth_flushed = max(self._truth_flushed, ticks[-1])
             ticks.clear()
             self._truth_poses[rid].clear()
 
@@ -290,7 +294,7 @@ class Streams:
 def open_recording(run: str, output: str) -> rr.RecordingStream:
     """The recording of run ``run``, written to ``output``; ``flush()`` and ``disconnect()``
     finalize the file."""
-    rec = rr.RecordingStream(APP_ID, recording_id=run)
+    rec = rr.RecordingStream(APP_ID, recording_id=run, batcher_config=rr.ChunkBatcherConfig(flush_tick=CHUNK_S))
     rec.set_sinks(rr.FileSink(output))
     return rec
 
