@@ -119,6 +119,29 @@ def receiver_positions(poses: np.ndarray, layout: Layout) -> np.ndarray:
     return poses[:, None, :3] + np.einsum("nij,mj->nmi", rot, layout.positions)
 
 
+def pairwise_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Euclidean distance from every point of ``a`` to every point of ``b``.
+
+    Parameters
+    ----------
+    a : numpy.ndarray, shape (n, 3)
+    b : numpy.ndarray, shape (k, 3)
+        Points, metres.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, k)
+        ``d[i, j] = sqrt((a_ix - b_jx)^2 + (a_iy - b_jy)^2 + (a_iz - b_jz)^2)``, metres: the
+        same float operations in the same order as ``np.linalg.norm(a[:, None] - b[None],
+        axis=-1)``, so bit-identical to it, but on contiguous (n, k) planes instead of a
+        trailing axis of 3 (3-6x faster, the medium's largest per-tick array).
+    """
+    dx = a[:, 0, None] - b[None, :, 0]
+    dy = a[:, 1, None] - b[None, :, 1]
+    dz = a[:, 2, None] - b[None, :, 2]
+    return np.sqrt(dx * dx + dy * dy + dz * dz)
+
+
 def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
     """Wrap an angle to [-pi, pi)."""
     return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi

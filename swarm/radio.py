@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .geometry import pairwise_distances
 from .rng import Stream
 
 _LN10 = np.log(10.0)
@@ -226,7 +227,7 @@ def receive(
     # Which robot gets which packet (before loss): tuned to its channel, not its own, in range.
     listening = rx.channel >= 0
     own = np.arange(n_robots)[:, None] == tx.sender[None, :]
-    centre_distance = np.linalg.norm(rx.centre[:, None, :] - tx.position[None, :, :], axis=-1)
+    centre_distance = pairwise_distances(rx.centre, tx.position)
     wanted = (rx.channel[:, None] == tx.channel[None, :]) & listening[:, None] & ~own
     wanted &= centre_distance <= channels.max_range_m
     if channels.loss_probability > 0.0:
@@ -246,7 +247,7 @@ def receive(
     delta = np.abs(rx.channel[:, None] - tx.channel[None, :])
     coupling = np.where(delta == 0, 1.0, np.where(delta == 1, channels.adjacent_leak, 0.0))
     coupling = np.where(listening[:, None] & ~own, coupling, 0.0)
-    distance = np.linalg.norm(rx.position[:, None, :] - tx.position[None, :, :], axis=-1)
+    distance = pairwise_distances(rx.position, tx.position)
     power = coupling[rx.owner] * tx.power[None, :] * model.mean_power(np.maximum(distance, MIN_DISTANCE_M))
 
     # RSSI is the total power in the packet's slot: sum the slot, then read it per entry. The

@@ -39,25 +39,28 @@ def _mix(z: np.ndarray) -> np.ndarray:
     return z ^ (z >> _S31)
 
 
-def hash_words(*words: int | np.ndarray) -> np.ndarray:
-    """Hash broadcast integer key words into uniformly distributed ``uint64`` values."""
+def hash_words(*words: int | np.ndarray, state: np.ndarray | None = None) -> np.ndarray:
+    """Hash broadcast integer key words into uniformly distributed ``uint64`` values.
+
+    ``state`` is the hash of the words before these (``hash_words(a, b, c)`` equals
+    ``hash_words(c, state=hash_words(a, b))``), so a constant prefix is hashed once."""
     arrays = [np.atleast_1d(np.asarray(w, dtype=np.uint64)) for w in words]
     shape = np.broadcast_shapes(*(a.shape for a in arrays))
-    h = np.zeros(shape, dtype=np.uint64)
+    h = np.zeros(shape, dtype=np.uint64) if state is None else state
     with np.errstate(over="ignore"):
         for a in arrays:
             h = _mix(h + _GAMMA ^ a)
     return h
 
 
-def uniform(*words: int | np.ndarray) -> np.ndarray:
+def uniform(*words: int | np.ndarray, state: np.ndarray | None = None) -> np.ndarray:
     """Uniform floats in [0, 1), one per broadcast key."""
-    return (hash_words(*words) >> _S11).astype(np.float64) * _TWO_POW_M53
+    return (hash_words(*words, state=state) >> _S11).astype(np.float64) * _TWO_POW_M53
 
 
-def normal(*words: int | np.ndarray) -> np.ndarray:
+def normal(*words: int | np.ndarray, state: np.ndarray | None = None) -> np.ndarray:
     """Standard normal floats, one per broadcast key (Box-Muller on two derived uniforms)."""
-    h = hash_words(*words)
+    h = hash_words(*words, state=state)
     with np.errstate(over="ignore"):
         h2 = _mix(h + _GAMMA)
     u1 = ((h >> _S11).astype(np.float64) + 1.0) * _TWO_POW_M53  # (0, 1]: log is finite
@@ -68,15 +71,16 @@ def normal(*words: int | np.ndarray) -> np.ndarray:
 class Stream:
     """A named random stream of one run: ``Stream(seed, "rssi").normal(sender, tick, ...)``."""
 
-    __slots__ = ("_base",)
+    __slots__ = ("_state",)
 
     def __init__(self, seed: int, name: str) -> None:
-        self._base = (int(seed) & 0xFFFFFFFFFFFFFFFF, name_key(name))
+        # The key (seed, name, *counters) always starts with these two words: hash them once.
+        self._state = hash_words(int(seed) & 0xFFFFFFFFFFFFFFFF, name_key(name))
 
     def uniform(self, *counters: int | np.ndarray) -> np.ndarray:
         """Uniform [0, 1) draws keyed by ``counters``."""
-        return uniform(*self._base, *counters)
+        return uniform(*counters, state=self._state)
 
     def normal(self, *counters: int | np.ndarray) -> np.ndarray:
         """Standard normal draws keyed by ``counters``."""
-        return normal(*self._base, *counters)
+        return normal(*counters, state=self._state)

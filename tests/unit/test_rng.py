@@ -41,6 +41,12 @@ def test_draws_are_pure_functions_of_the_key(a, b, c):
     assert np.array_equal(Stream(a, "x").normal(b, c), Stream(a, "x").normal(b, c))
 
 
+@given(st.lists(words, min_size=0, max_size=4), st.lists(words, min_size=1, max_size=4))
+def test_a_hashed_prefix_continues_the_chain(prefix, rest):
+    assert np.array_equal(hash_words(*prefix, *rest), hash_words(*rest, state=hash_words(*prefix)))
+    assert np.array_equal(normal(*prefix, *rest), normal(*rest, state=hash_words(*prefix)))
+
+
 @given(st.lists(words, min_size=1, max_size=6), st.integers(0, 5))
 def test_vectorized_draws_equal_scalar_draws(counters, at):
     at = min(at, len(counters) - 1)
