@@ -27,7 +27,62 @@ Methods and their bounds (planar: heights known, every estimator run with ``plan
 combined over the trials as an RMS (``sqrt(mean(trace))``), the floor for the RMSE of an
 unbiased estimator; ``ratio = rmse_m / crlb_m``.
 
+Reading the ``ml`` rows (issue #4)
+----------------------------------
+``ml``'s errors are heavy-tailed: at sigma 0.2 (seed 0) the worst fixes are 7-22 x their own
+bound, the median 0.7 x. They are genuine maximum-likelihood fixes, not search failures or an
+artefact of the first-order likelihood: in 4500 beacon fits per level, 108 further starts per
+beacon find no lower minimum; the likelihood-ratio statistic of the six beacon coordinates,
+``2 (L(truth) - L(fit))``, follows chi2(6) (mean 6.0-6.1, 0.8-0.9 % of fixes above its 99 %
+quantile at sigma 0.1-0.3; 9.3 for the 12 x fix of the unit tests); maximizing the exact likelihood of the mean
+readings instead changes the RMSE by 0.1 % (paired, 12,000 fixes at sigma 0.3). The tails come
+from the frame map (:mod:`swarm.estimators.ml`, "Accuracy"): far from A and B the fix is
+strongly nonlinear in the angle they subtend, so the first-order CRLB is loose there. On this
+bench's poses (seed 0), at sigma 0.1 / 0.2 / 0.3:
+
+- the second-order Bhattacharyya bound ``G Sigma G^T + 1/2 tr(H Sigma H Sigma)`` for unbiased
+  fixes (beacon estimates Gaussian in polar coordinates): 1.01 / 1.05 / 1.11 x CRLB;
+- the frame map of exactly efficient Gaussian beacon estimates: RMSE 1.03 / 1.14 / 1.24 x CRLB,
+  mean error 0.101 / 0.212 / 0.334 m (an efficient unbiased fix: 0.101 / 0.202 / 0.304 m);
+- ``ml`` expected over 64 noise replicates on these poses: 1.04 / 1.18 / 1.27-1.29 x CRLB,
+  mean error 0.102 / 0.216 / 0.344 m; one 1500-trial run scatters by sd 0.05 / 0.09 / 0.07.
+  The default draw is an unlucky one at 0.2 (1.40; 2 of the 64 replicates are higher), and
+  seeds 0-5 give 1.40, 1.02, 1.05, 1.06, 1.29, 1.21 there (1.45, 1.19, 1.16, 1.25, 1.34, 1.42
+  at 0.3).
+
+With the paper method's 0.412 / 0.689 / 0.969 m (stable across seeds), "3 x lower mean error"
+needs <= 0.230 m at 0.2 (``ml``: 0.216 expected) and <= 0.323 m at 0.3: within 6 % of an
+efficient unbiased fix, closer than even the frame map of ideal beacon estimates gets (0.334 m);
+``ml`` gives 0.344 m. Nor is 1.25 x CRLB at 0.3 within reach of the maximum-likelihood fix
+(1.28 expected; 1.24 with ideal beacon estimates). A second-order bias correction
+``g(s_hat) - 1/2 tr(H Sigma)`` was tried and rejected: 1.16 -> 1.17 at 0.2, 1.27 -> 1.72 at 0.3
+(seeds 0-2).
+
+The issue's reference figures
+-----------------------------
+The issue quotes, at sigma 0.1: paper method ~0.45 m mean error, robot-only CRLB ~0.14 m rms,
+known-beacon CRLB ~0.02 m rms; this bench gives 0.41, 0.175 and 0.0092 m. ``--references``
+computes them under protocol variants (1500 poses each; region x what the noise perturbs):
+
+    region    noise on  paper mean robot-only rms robot-only mean known rms known, C only
+    issue                     0.45           0.14            0.14      0.02          0.02
+    arena     signal         0.410          0.185           0.130    0.0091        0.0207
+    arena     distance       0.670          0.370           0.261    0.0182        0.0414
+    triangle  signal         0.321          0.075           0.069    0.0075        0.0172
+    triangle  distance       0.466          0.150           0.137    0.0151        0.0344
+
+(``robot-only rms`` is ``sqrt(mean(trace))``, the bench's ``crlb_m``; ``robot-only mean`` is
+``mean(sqrt(trace))``; ``known, C only`` uses the centre receiver's ranges alone.) Our figures
+hold for our protocol. In it, the known-beacon bound from the centre receiver alone is
+0.0207 m, sqrt(5) x ours (the five receivers see almost the same ranges: five times the
+information), and the robot-only bound averaged per fix is 0.130 m instead of the RMS 0.185 m
+(the far poses dominate the RMS; the median is 0.07 m). One protocol matches all three figures
+to the precision quoted: poses inside the triangle with the noise on the distance (``d (1 +
+sigma n)`` per packet: twice the Webots range error ``sigma d / 2``, so every bound doubles),
+0.47, 0.14-0.15 and 0.015 m. Inside the triangle with Webots noise the bounds are half that.
+
     python tools/bench_accuracy.py [--trials N] [--seed S] [--jobs J] [--json PATH]
+    python tools/bench_accuracy.py --references [--trials N] [--seed S] [--json PATH]
 
 The row functions (:func:`accuracy_rows`, :func:`summarize`, :func:`run_chunk`) are pure
 apart from the computing and importable; :func:`main` is the only place that parses arguments
@@ -43,6 +98,7 @@ import os
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -83,14 +139,29 @@ def make_model(kind: str, noise: float):
     raise ValueError(f"unknown model {kind!r}")
 
 
-def sample_poses(rng: np.random.Generator, n: int, region=REGION, margin: float = MARGIN_M) -> np.ndarray:
-    """``n`` poses (x, y, 0, heading) uniform in ``region`` and >= ``margin`` from every beacon."""
+def inside_triangle(xy: np.ndarray) -> np.ndarray:
+    """Mask of the points (n, 2) inside (or on) the beacons' triangle."""
+    a, b, c = TRIANGLE[:, :2]
+    v0, v1, v2 = b - a, c - a, xy - a
+    den = v0[0] * v1[1] - v0[1] * v1[0]
+    u = (v2[:, 0] * v1[1] - v2[:, 1] * v1[0]) / den  # barycentric coordinates of b and c
+    w = (v0[0] * v2[:, 1] - v0[1] * v2[:, 0]) / den
+    return (u >= 0.0) & (w >= 0.0) & (u + w <= 1.0)
+
+
+def sample_poses(
+    rng: np.random.Generator, n: int, region=REGION, margin: float = MARGIN_M, triangle: bool = False
+) -> np.ndarray:
+    """``n`` poses (x, y, 0, heading) uniform in ``region`` and >= ``margin`` from every beacon
+    (and inside the beacons' triangle when ``triangle``)."""
     x0, y0, x1, y1 = region
     out = np.empty((0, 4))
     while len(out) < n:
         k = 2 * (n - len(out)) + 8
         xy = np.column_stack([rng.uniform(x0, x1, k), rng.uniform(y0, y1, k)])
         keep = np.min(np.linalg.norm(xy[:, None, :] - TRIANGLE[None, :, :2], axis=-1), axis=1) >= margin
+        if triangle:
+            keep &= inside_triangle(xy)
         xy = xy[keep]
         poses = np.column_stack([xy, np.zeros(len(xy)), rng.uniform(-np.pi, np.pi, len(xy))])
         out = np.concatenate([out, poses])
@@ -246,6 +317,115 @@ def accuracy_rows(
     return rows
 
 
+# --- the issue's reference figures ---------------------------------------------------------------
+
+#: The issue's reference figures at sigma = 0.1 (module docstring), metres.
+ISSUE_REFERENCES = {"paper_mean_m": 0.45, "robot_only_m": 0.14, "known_beacons_m": 0.02}
+#: Pose regions of the reference protocols: the bench's arena, or inside the triangle (both
+#: >= MARGIN_M from every beacon); and what the noise perturbs.
+REFERENCE_REGIONS = {"arena": (REGION, False), "triangle": ((0.0, 0.0, 4.0, 3.464), True)}
+REFERENCE_NOISE = ("signal", "distance")
+
+
+@dataclass(frozen=True)
+class DistanceNoiseModel(WebotsModel):
+    """A hypothesis only (not a radio model of the project): each packet measures the *distance*,
+    ``d (1 + sigma n)``, instead of the signal strength ``S (1 + sigma n)``.
+
+    The mean of K packets is ``N(d, sigma^2 d^2 / K)``: range information ``K / (sigma d)^2`` in
+    1/m^2, a quarter of the Webots ``(2/d)^2 (K / sigma^2 + 2)`` (there a relative error
+    ``sigma`` in ``S = 1 / d^2`` is a relative error ``sigma / 2`` in ``d``), so every bound is
+    twice the Webots one.
+    """
+
+    def range_information(self, distance: np.ndarray, packets: int | np.ndarray) -> np.ndarray:
+        return np.asarray(packets) / np.square(self.sigma * np.asarray(distance))
+
+
+def centre_receiver_bound(pose: np.ndarray, model, packets: int = PACKETS) -> float:
+    """Known-beacon position bound (m, ``sqrt(trace)``) from the centre receiver's three ranges
+    alone: ``I = sum_j I_d(d_j) u_j u_j^T`` with ``u_j`` the unit vector from beacon j to the
+    robot (the heading does not enter a centre receiver's ranges)."""
+    delta = np.asarray(pose[:2], dtype=float) - TRIANGLE[:, :2]
+    d = np.linalg.norm(delta, axis=1)
+    u = delta / d[:, None]
+    information = np.einsum("j,ja,jb->ab", model.range_information(d, packets), u, u)
+    return float(np.sqrt(np.trace(np.linalg.inv(information))))
+
+
+def reference_rows(trials: int = DEFAULT_TRIALS, seed: int = 0, sigma: float = 0.1) -> list[dict]:
+    """The issue's reference quantities under each protocol variant (region x noise).
+
+    Per row: the paper method's mean 3-D error; the planar robot-only bound combined over the
+    trials as ``sqrt(mean(trace))`` (``robot_only_rms_m``, the bench's ``crlb_m``) and as
+    ``mean(sqrt(trace))`` (``robot_only_mean_m``); the known-beacon bound from all receivers
+    (``known_rms_m``) and from the centre receiver alone (``known_centre_rms_m``), both
+    ``sqrt(mean(trace))``. The two noise variants of a region share poses and normal draws.
+    """
+    if trials < 1:
+        raise ValueError(f"trials must be >= 1, got {trials}")
+    layout = enhanced_layout(RADIUS_M)
+    paper = get_estimator("paper")
+    frame = beacon_frame(*TRIANGLE)
+    counts = np.full(layout.size, PACKETS)
+    rows = []
+    for k, (region, (box, triangle)) in enumerate(REFERENCE_REGIONS.items()):
+        rng = np.random.default_rng(np.random.SeedSequence([seed, 1_000_000 + k]))  # not a bench chunk's stream
+        poses = sample_poses(rng, trials, box, MARGIN_M, triangle=triangle)
+        distances = true_distances(poses, layout)
+        normals = rng.standard_normal(distances.shape)
+        truth = frame.to_global(poses[:, :3])
+        for noise in REFERENCE_NOISE:
+            if noise == "signal":
+                model = WebotsModel(sigma=sigma)
+                readings = mean_readings(model, distances, normals)
+            else:
+                model = DistanceNoiseModel(sigma=sigma)
+                readings = model.mean_power(distances * (1.0 + sigma / math.sqrt(PACKETS) * normals))
+            errors = []
+            for t in range(trials):
+                observations = {role: BeaconObservation(mean=readings[t, :, j], count=counts) for j, role in enumerate("ABC")}
+                fix = paper(Measurement(layout=layout, model=model, observations=observations), planar=True)
+                errors.append(np.linalg.norm(fix.position - truth[t]) if fix.ok else np.nan)
+            robot = np.array([crlb(TRIANGLE, p, layout, model, PACKETS, "robot-only", True).position_rms_m for p in poses])
+            known = np.array([crlb(TRIANGLE, p, layout, model, PACKETS, "known-beacons", True).position_rms_m for p in poses])
+            centre = np.array([centre_receiver_bound(p, model) for p in poses])
+            rows.append(
+                {
+                    "region": region,
+                    "noise": noise,
+                    "sigma": float(sigma),
+                    "trials": int(trials),
+                    "paper_mean_m": float(np.nanmean(errors)),
+                    "robot_only_rms_m": _rms(robot),
+                    "robot_only_mean_m": float(np.mean(robot)),
+                    "known_rms_m": _rms(known),
+                    "known_centre_rms_m": _rms(centre),
+                }
+            )
+    return rows
+
+
+def format_references(rows: list[dict]) -> str:
+    """The reference rows as a text table, the issue's figures first."""
+    ref = ISSUE_REFERENCES
+    head = (
+        f"{'region':<9} {'noise on':<9} {'paper mean':>10} {'robot-only rms':>14} {'robot-only mean':>15} "
+        f"{'known rms':>9} {'known, C only':>13}"
+    )
+    issue = (
+        f"{'issue':<9} {'':<9} {ref['paper_mean_m']:>10.2f} {ref['robot_only_m']:>14.2f} {ref['robot_only_m']:>15.2f} "
+        f"{ref['known_beacons_m']:>9.2f} {ref['known_beacons_m']:>13.2f}"
+    )
+    out = [head, issue]
+    for r in rows:
+        out.append(
+            f"{r['region']:<9} {r['noise']:<9} {r['paper_mean_m']:>10.3f} {r['robot_only_rms_m']:>14.3f} "
+            f"{r['robot_only_mean_m']:>15.3f} {r['known_rms_m']:>9.4f} {r['known_centre_rms_m']:>13.4f}"
+        )
+    return "\n".join(out)
+
+
 # --- targets -----------------------------------------------------------------------------------
 
 
@@ -324,9 +504,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: CPU count)")
     parser.add_argument("--simulate-packets", action="store_true", help="average K simulated packets instead of drawing the mean")
     parser.add_argument("--json", metavar="PATH", help="also write the rows as JSON to PATH")
+    parser.add_argument(
+        "--references", action="store_true", help="instead: the issue's sigma = 0.1 reference figures under protocol variants"
+    )
     args = parser.parse_args(argv)
     if args.trials < 1:
         parser.error("--trials must be >= 1")
+    if args.references:
+        return _main_references(args)
 
     start = time.perf_counter()
     rows = accuracy_rows(args.trials, args.seed, args.jobs, simulate_packets=args.simulate_packets)
@@ -365,6 +550,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         }
         with open(args.json, "w") as fh:
             json.dump(document, fh, indent=2)
+            fh.write("\n")
+    return 0
+
+
+def _main_references(args: argparse.Namespace) -> int:
+    start = time.perf_counter()
+    rows = reference_rows(args.trials, args.seed)
+    elapsed = time.perf_counter() - start
+    print(
+        f"The issue's reference figures (sigma 0.1, K = {PACKETS}, enhanced layout) under protocol variants, "
+        f"{args.trials} poses per region (seed {args.seed}), >= {MARGIN_M} m from every beacon"
+    )
+    print("paper: mean 3-D error of the paper method; bounds: planar position CRLB, m (module docstring)\n")
+    print(format_references(rows))
+    print(f"\n{elapsed:.1f} s wall")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"trials": args.trials, "seed": args.seed, "issue": ISSUE_REFERENCES, "rows": rows, "wall_s": elapsed}, fh, indent=2)
             fh.write("\n")
     return 0
 

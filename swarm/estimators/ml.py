@@ -80,6 +80,33 @@ depend on ``z`` to first order (``d_T^2 - d_C^2 = h^2 - 2 h z``), so the mirror 
 longer fits the data: the estimator then fits ``(x, y, z)`` directly and recovers beacons below
 the robot's plane.
 
+Accuracy: why the pose errors are heavy-tailed
+----------------------------------------------
+The per-beacon fits are in their asymptotic regime: over ``tools/bench_accuracy.py``'s fixes
+(Webots sigma 0.1-0.3) the range and bearing errors, in standard deviations of the inverse
+Fisher information, have unit variance and kurtosis 2.9-3.3, and the likelihood-ratio
+statistic ``2 (L(s_true) - L(s_hat))`` over the six beacon coordinates follows chi2(6). The
+solver finds the global minimum (no lower one from 108 further starts per beacon), and the
+exact likelihood of the mean readings (``N(S, sigma^2 S^2 / K)``) moves the fixes by < 1 % of
+the bound in the median, with the same RMSE as the first-order ``L`` above.
+
+The pose error's tail comes from ``g``. In the plane the global position ``(x, y)`` (A at the
+origin, B on +x) depends on A and B only, C fixing the sign of ``y``: with the ranges
+``rho_A``, ``rho_B`` (m) and the angle ``Delta = phi_A - phi_B`` (rad) between their bearings,
+
+    |AB|^2 = rho_A^2 + rho_B^2 - 2 rho_A rho_B cos Delta,
+    x = (rho_A^2 - rho_B^2 + |AB|^2) / (2 |AB|),   y = +-sqrt(rho_A^2 - x^2)   (m).
+
+Ranges are known to centimetres, bearings across the receivers' 0.4 m span only to ~0.2 rad
+at 6 m (sigma = 0.2), so far from A and B, where ``Delta`` is a few of its standard deviations,
+the fix is strongly nonlinear in ``Delta`` and the first-order bound ``G I^-1 G^T`` is loose:
+in one of the benchmark's worst fixes at sigma = 0.2 (``tests/unit/test_ml_estimator.py``),
+bearing errors of +1.3 and -1.9 sd shrink ``|Delta|`` from 0.68 to 0.12 rad and ``|AB|`` from
+4.0 to 2.0 m, and move the fix by 3.1 m where the bound is 0.25 m (its covariance: 4.2 m).
+These are maximum-likelihood fixes, not search failures; a second-order bias correction
+``g(s_hat) - 1/2 tr(H Sigma)`` makes them worse (it pushes a folded ``Delta`` further in).
+Figures: ``tools/bench_accuracy.py``'s module docstring.
+
 Failures are :class:`~swarm.estimators.base.Fix` objects with a reason from
 :data:`~swarm.estimators.base.REASONS`; no NaN ever leaves this module.
 """

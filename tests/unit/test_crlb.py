@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -14,11 +16,14 @@ from scene_helpers import (
     noiseless_readings,
     true_global_pose,
 )
+from tool_loader import load_tool
 
 from swarm.crlb import crlb
 from swarm.estimators import paper, surveyed
 from swarm.geometry import enhanced_layout, rotation_z
 from swarm.radio import LogDistanceModel, WebotsModel
+
+tool = load_tool("bench_accuracy")
 
 POSES = [np.array([2.0, 1.0, 0.0, 0.4]), np.array([1.0, -1.5, 0.0, 2.0]), np.array([5.5, 3.0, 0.0, -2.5])]
 K = 100
@@ -122,3 +127,62 @@ def test_bad_arguments_raise():
         crlb(*args, data="raw")
     with pytest.raises(np.linalg.LinAlgError):  # z of a coplanar scene carries no information
         crlb(*args, setting="known-beacons", planar=False)
+
+
+# --- the issue's reference figures (tools/bench_accuracy.py --references) ---------------------
+
+#: Webots range information (2/d)^2 (K / sigma^2 + 2) over the distance-noise K / (sigma d)^2:
+#: the bound ratio of the two noise hypotheses, sqrt(4 (1 + 2 sigma^2 / K)).
+DISTANCE_NOISE_RATIO = 2.0 * np.sqrt(1.0 + 2.0 * 0.1**2 / K)
+
+
+@pytest.mark.parametrize("setting", ["robot-only", "known-beacons"])
+def test_noise_on_the_distance_doubles_every_bound(setting):
+    for pose in POSES:
+        webots = crlb(TRIANGLE, pose, enhanced_layout(), WebotsModel(sigma=0.1), K, setting=setting)
+        distance = crlb(TRIANGLE, pose, enhanced_layout(), tool.DistanceNoiseModel(sigma=0.1), K, setting=setting)
+        assert distance.position_rms_m / webots.position_rms_m == pytest.approx(DISTANCE_NOISE_RATIO, rel=1e-6)
+
+
+def test_centre_receiver_bound_at_the_centroid_and_against_all_five_receivers():
+    model, layout = WebotsModel(sigma=0.1), enhanced_layout()
+    centroid = np.array([*tool.TRIANGLE.mean(axis=0)[:2], 0.0, 0.3])
+    d = np.linalg.norm(tool.TRIANGLE[:, :2] - centroid[:2], axis=1)
+    w = 4.0 / np.square(d) * (K / 0.1**2 + 2.0)
+    # Unit vectors 120 degrees apart: sum u u^T = 3/2 I, so trace I^-1 = 4 / (3 w).
+    assert tool.centre_receiver_bound(centroid, model) == pytest.approx(np.sqrt(4.0 / (3.0 * w.mean())), rel=1e-3)
+    # All five receivers see almost the same ranges: about five times the information.
+    for pose in (*POSES, centroid):
+        known = crlb(tool.TRIANGLE, pose, layout, model, K, setting="known-beacons", planar=True)
+        assert tool.centre_receiver_bound(pose, model) / known.position_rms_m == pytest.approx(np.sqrt(5.0), rel=0.05)
+
+
+def test_reference_rows_share_poses_across_the_noise_hypotheses():
+    rows = tool.reference_rows(trials=20, seed=3)
+    assert [(r["region"], r["noise"]) for r in rows] == [(g, n) for g in tool.REFERENCE_REGIONS for n in tool.REFERENCE_NOISE]
+    by = {(r["region"], r["noise"]): r for r in rows}
+    for region in tool.REFERENCE_REGIONS:
+        signal, distance = by[(region, "signal")], by[(region, "distance")]
+        for key in ("robot_only_rms_m", "robot_only_mean_m", "known_rms_m", "known_centre_rms_m"):
+            assert distance[key] / signal[key] == pytest.approx(DISTANCE_NOISE_RATIO, rel=1e-6), key
+        assert distance["paper_mean_m"] > signal["paper_mean_m"]
+        assert signal["robot_only_mean_m"] <= signal["robot_only_rms_m"]  # mean <= RMS
+        assert signal["known_rms_m"] < signal["known_centre_rms_m"]
+    assert by[("triangle", "signal")]["robot_only_rms_m"] < by[("arena", "signal")]["robot_only_rms_m"]
+
+
+def test_triangle_poses_lie_inside_the_triangle_and_off_the_beacons():
+    box, triangle = tool.REFERENCE_REGIONS["triangle"]
+    poses = tool.sample_poses(np.random.default_rng(2), 500, box, tool.MARGIN_M, triangle=triangle)
+    assert poses.shape == (500, 4) and np.all(tool.inside_triangle(poses[:, :2]))
+    assert np.min(np.linalg.norm(poses[:, None, :2] - tool.TRIANGLE[None, :, :2], axis=-1)) >= tool.MARGIN_M
+    assert not np.any(tool.inside_triangle(np.array([[-0.1, 0.5], [2.0, 3.6], [4.1, 0.1], [2.0, -0.01]])))
+
+
+def test_references_command_prints_and_writes_json(tmp_path, capsys):
+    path = tmp_path / "references.json"
+    assert tool.main(["--references", "--trials", "4", "--json", str(path)]) == 0
+    assert "known, C only" in capsys.readouterr().out
+    document = json.loads(path.read_text())
+    assert document["trials"] == 4 and len(document["rows"]) == len(tool.REFERENCE_REGIONS) * len(tool.REFERENCE_NOISE)
+    assert document["issue"] == tool.ISSUE_REFERENCES

@@ -19,6 +19,7 @@ from scene_helpers import (
 )
 
 from swarm.config import load_scenario
+from swarm.crlb import crlb
 from swarm.estimators import REASONS, BeaconObservation, Measurement, get_estimator, ml
 from swarm.geometry import (
     Layout,
@@ -175,6 +176,55 @@ def test_estimate_survives_a_bad_closed_form_start(monkeypatch):
     fix = ESTIMATE(measurement)
     np.testing.assert_allclose(fix.position, reference.position, atol=1e-7)
     assert heading_error(fix.heading, reference.heading) < 1e-7
+
+
+# --- the heavy tail: a fold of the frame map, not a search failure ---------------------------
+
+#: One of the benchmark's worst fixes at sigma = 0.2 (tools/bench_accuracy.py, seed 0; 12 x its
+#: bound): a robot 6.3 m from A and 4.4 m from B, and the standard normal draws of its mean readings (receivers
+#: C, F, L, B, R x beacons A, B, C), rounded.
+FOLD_POSE = np.array([4.563, 4.344, 0.0, 0.483])
+FOLD_NORMALS = np.array(
+    [[0.266, 0.205, 0.931], [-1.153, -1.247, 0.162], [0.052, 0.164, 1.590], [-0.579, 0.751, 0.384], [2.367, -1.402, -0.546]]
+)
+
+
+def _exact_nll(model, mean, s, layout, packets=100):
+    """Negative log-likelihood of one beacon's mean readings, N(S, sigma^2 S^2 / K), at ``s``."""
+    power = model.mean_power(np.linalg.norm(s[None, :] - layout.positions, axis=1))
+    variance = np.square(model.sigma * power) / packets
+    return 0.5 * np.sum(np.square(mean - power) / variance + np.log(variance))
+
+
+def test_a_benchmark_outlier_is_the_maximum_likelihood_fix_of_a_folded_frame():
+    layout, sigma = enhanced_layout(), 0.2
+    model = WebotsModel(sigma=sigma)
+    mean = model.mean_power(true_distances(layout, FOLD_POSE, TRIANGLE)) * (1.0 + sigma / 10.0 * FOLD_NORMALS)
+    fix = ESTIMATE(measurement_from(layout, mean, model))
+    truth, _ = true_global_pose(FOLD_POSE, TRIANGLE)
+    error = np.linalg.norm(fix.position - truth)
+    assert error > 10.0 * crlb(TRIANGLE, FOLD_POSE, layout, model, 100).position_rms_m  # 3.1 m vs 0.25 m
+    assert np.sqrt(np.trace(fix.covariance[:2, :2])) > error  # its own covariance says so (4.2 m)
+
+    ranges = model.range_from_reading(mean).T
+    counts = np.full(ranges.shape, 100.0)
+    fit = ml.fit_sources(layout.positions, ranges, counts, model, "planar", ml.start_positions(layout, ranges))
+    # Each beacon's fit is the global minimum: 108 further starts find nothing lower.
+    bearings = np.linspace(0.0, 2.0 * np.pi, 36, endpoint=False)
+    rows = np.repeat(np.arange(3), 108)
+    scale = np.tile(np.repeat([0.5, 1.0, 1.5], 36), 3) * ranges[rows, 0]
+    angle = np.tile(bearings, 9)
+    starts = np.column_stack([scale * np.cos(angle), scale * np.sin(angle), np.zeros(len(rows))])
+    others = ml.fit_sources(layout.positions, ranges[rows], counts[rows], model, "planar", starts)
+    for j in range(3):
+        assert np.min(others.cost[rows == j]) >= fit.cost[j] - 1e-9
+    # A genuine maximum-likelihood fix: the truth explains the readings worse, by an ordinary
+    # margin for the likelihood ratio of six coordinates (chi2(6) 95 % quantile 12.59).
+    robocentric = _robocentric(FOLD_POSE, TRIANGLE)
+    ratio = 2.0 * sum(_exact_nll(model, mean[:, j], robocentric[j], layout) - _exact_nll(model, mean[:, j], fit.position[j], layout) for j in range(3))
+    assert 0.0 < ratio < 12.59
+    # The fold: A and B seem to subtend 0.12 rad instead of 0.68, so |AB| shrinks from 4 to 2 m.
+    assert np.linalg.norm(fit.position[0] - fit.position[1]) < 0.6 * np.linalg.norm(TRIANGLE[1] - TRIANGLE[0])
 
 
 # --- covariance ----------------------------------------------------------------------------
