@@ -37,8 +37,12 @@ All positions are in the beacons' global frame (A at the origin, B on +x).
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import rerun as rr
@@ -60,11 +64,16 @@ ARROW_M = 0.3
 TRAIL_EVERY = 5
 TRAIL_POINTS = 400
 #: Rows are gathered into chunks over this many wall seconds: true poses by the recorder (sent
-#: as columns), every other log call by the file stream's batcher. rerun-sdk keeps an index
-#: entry per chunk (the .rrd footer, ~5 KB each here) until the file is closed, so the recorder's
-#: memory grows with the number of chunks; 2 s chunks grow it ~6x slower than 50-tick truth
-#: batches and rerun's 200 ms default did (16 robots: 68 -> ~18 MiB per 20k ticks).
-CHUNK_S = 2.0
+#: as columns), every other log call by the file stream's batcher (rerun's default is 200 ms).
+#: Fewer, larger chunks make a smaller file and a cheaper finalize; a live viewer sees the truth
+#: at most this late.
+CHUNK_S = 1.0
+#: The file is written without rerun's footer (a manifest of every chunk, which rerun-sdk keeps in
+#: memory until the file closes: the recorder grew ~0.35 MiB/s at 16 robots) and finalized at the
+#: end: ``rerun rrd optimize`` compacts the chunks and writes the footer, within this many seconds
+#: (a session it cannot finalize stays a valid, footer-less .rrd).
+FINALIZE_TIMEOUT_S = 60.0
+SIGNALLED_FINALIZE_S = 2.0
 #: On shutdown, wait at most this long for fixes the medium counted but that have not arrived
 #: (the launcher's grace for the recorder is longer).
 DRAIN_TIMEOUT_S = 2.0
@@ -145,7 +154,7 @@ class Recorder:
         #: Whose RSSI is logged: this robot, or (None) the first agent the first truth names.
         self.rssi_robot = rssi_robot
         self.dt_s = dt_s
-        self.scorer = FixScorer(dt_s)
+        self.scorer = FixScorer(dt_s, keep_records=False)  # each fix is logged once, then counted
         self.trails: dict[str, list[list[float]]] = {}
         self.beacons: dict[str, np.ndarray] = {}
         self.expected: dict[str, int] = {}
@@ -292,11 +301,32 @@ class Streams:
 
 
 def open_recording(run: str, output: str) -> rr.RecordingStream:
-    """The recording of run ``run``, written to ``output``; ``flush()`` and ``disconnect()``
-    finalize the file."""
+    """The recording of run ``run``, streamed to ``output`` without a footer; ``flush()``,
+    ``disconnect()`` and :func:`finalize_recording` finish the file."""
     rec = rr.RecordingStream(APP_ID, recording_id=run, batcher_config=rr.ChunkBatcherConfig(flush_tick=CHUNK_S))
-    rec.set_sinks(rr.FileSink(output))
+    rec.set_sinks(rr.FileSink(output, write_footer=False))
     return rec
+
+
+def finalize_recording(output: str, log, timeout_s: float = FINALIZE_TIMEOUT_S) -> bool:
+    """Compact ``output``'s chunks and give it its footer (``rerun rrd optimize``, written aside
+    and moved over ``output`` only when complete); False, with a warning, if that failed."""
+    path = Path(output)
+    aside = path.with_name(f"{path.stem}.finalizing{path.suffix}")
+    rerun = Path(sys.executable).with_name("rerun")
+    command = [str(rerun) if rerun.exists() else "rerun", "rrd", "optimize", str(path), "-o", str(aside)]
+    try:
+        done = subprocess.run(command, capture_output=True, text=True, timeout=timeout_s)
+        if done.returncode == 0:
+            os.replace(aside, path)
+            log.info("finalized %s: chunks compacted, footer written", output)
+            return True
+        failure = (done.stderr.strip().splitlines() or [f"exit code {done.returncode}"])[-1]
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        failure = str(exc)
+    aside.unlink(missing_ok=True)
+    log.warning("left %s without its footer (%s); `rerun rrd optimize` can add it", output, failure)
+    return False
 
 
 def open_viewer_stream(run: str, url: str) -> rr.RecordingStream:
@@ -323,6 +353,7 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
     if bus is None:
         return EXIT_BUS
     counts = {"rejected": 0}
+    signalled = False
     try:
         with bus:
             post = mailbox.post
@@ -349,6 +380,7 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
                     continue
                 kind, payload = item[0], item[1]
                 if kind == "signal":
+                    signalled = True
                     # After a finished run, wait briefly for fixes still in flight; else stop now.
                     stop_at = stop_at or time.monotonic() + (DRAIN_TIMEOUT_S if recorder.finished else 0.0)
                     continue
@@ -389,7 +421,9 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
         rec.disconnect()
         for viewer in streams.streams[1:]:
             viewer.flush(timeout_sec=0.0)  # start sending what is left; never wait on a viewer
-    log.info("wrote %s (%d fixes)", output, len(recorder.scorer.records))
+        # A signal armed the watchdog (STOP_GRACE_S): finalize within it, or not at all.
+        finalize_recording(output, log, SIGNALLED_FINALIZE_S if signalled else FINALIZE_TIMEOUT_S)
+    log.info("wrote %s (%d fixes)", output, sum(recorder.scorer.counts.values()))
     if viewer_urls:
         arm_watchdog(VIEWER_GRACE_S, code=EXIT_OK)  # the file is final: leave even if a viewer lingers
     return EXIT_OK

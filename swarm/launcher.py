@@ -40,7 +40,7 @@ from .spawner import SpawnedProcess, Spawner
 #: Grace periods of the shutdown sequence, seconds.
 EXIT_GRACE_S = 2.0
 TERM_GRACE_S = 1.0
-RECORDER_GRACE_S = 3.0  # > the recorder's own drain timeout
+RECORDER_GRACE_S = 65.0  # > the recorder's own drain and finalize timeouts (it exits once done)
 #: Wait at most this long after the end for fixes the medium counted to reach the launcher.
 DRAIN_TIMEOUT_S = 3.0
 

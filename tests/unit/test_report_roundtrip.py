@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import json
+import logging
 import math
 
 import numpy as np
 import pytest
 
 from services import report
-from services.recorder import Recorder, open_recording, read_session
+from services.recorder import Recorder, finalize_recording, open_recording, read_session
 from swarm.evaluate import FixRecord, format_table, per_robot_table
 from swarm.messages import Inbox, Source
 
@@ -50,7 +51,17 @@ def recorded(tmp_path):
         recorder.fix(record)
     rec.flush()
     rec.disconnect()
+    assert finalize_recording(str(path), logging.getLogger("test"))  # footer written, as the recorder does
     return path, fixes
+
+
+def test_a_file_that_cannot_be_finalized_is_left_as_it_was(tmp_path, caplog):
+    path = tmp_path / "broken.rrd"
+    path.write_bytes(b"not an rrd at all")
+    assert not finalize_recording(str(path), logging.getLogger("test"), timeout_s=30)
+    assert path.read_bytes() == b"not an rrd at all"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["broken.rrd"]  # nothing left aside
+    assert "without its footer" in caplog.text
 
 
 def test_fixes_come_back_exactly(recorded):
