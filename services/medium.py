@@ -18,11 +18,11 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 
-import numpy as np
 
 from swarm import codec
 from swarm.bus import Bus, BusConfig, open_bus
 from swarm.config import Scenario
+from swarm.evaluate import LatencyHistogram
 from swarm.keys import Keys, KeyExprError
 from swarm.messages import Burst, Inbox, Report
 from swarm.process import Mailbox, Rejections, setup_logging, stop_on_signals
@@ -322,7 +322,7 @@ class Medium:
         inboxes = self.world.initial_inboxes()
         last_status = time.monotonic()
         wall_start = time.monotonic()
-        latencies: list[float] = []  # per tick: first inbox sent -> last report in, seconds
+        latencies = LatencyHistogram()  # per tick: first inbox sent -> last report in
         state, detail = "finished", ""
         while not self.stopping:
             tick = self.world.tick
@@ -346,7 +346,7 @@ class Medium:
             fresh = self._collect(tick)
             if fresh is None:
                 break
-            latencies.append(time.perf_counter() - sent)
+            latencies.add(time.perf_counter() - sent)
             fixes_before = dict(self.fixes)
             for rid, report in fresh.items():
                 self.standing[rid] = report
@@ -390,10 +390,10 @@ class Medium:
         if self.stopping:
             state, detail = "aborted", "stopped before the run finished"
         wall = time.monotonic() - wall_start
-        timing = {"ticks": len(latencies), "wall_s": wall, "ticks_per_s": len(latencies) / wall if wall > 0 else 0.0}
-        if latencies:
-            p50, p99 = np.percentile(latencies, [50, 99])
-            timing.update(p50_ms=1e3 * float(p50), p99_ms=1e3 * float(p99))
+        ticks = latencies.total
+        timing = {"ticks": ticks, "wall_s": wall, "ticks_per_s": ticks / wall if wall > 0 else 0.0}
+        if ticks:
+            timing.update(p50_ms=1e3 * latencies.percentile(50), p99_ms=1e3 * latencies.percentile(99))
         with self._lock:
             self.ended = True
         self.event(state, "medium", detail, rejections=dict(self.rejections.counts), timing=timing)

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections import deque
+import math
+from collections import Counter, deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -111,9 +112,13 @@ class FixScorer:
     until the truth of their tick is in. Truth is kept for the last ``history`` ticks.
     """
 
-    def __init__(self, dt_s: float, history: int = 5_000) -> None:
+    def __init__(self, dt_s: float, history: int = 5_000, keep_records: bool = True) -> None:
         self.dt_s = dt_s
         self.history = history
+        #: Whether :attr:`records` keeps every scored fix (the launcher's summary lists them) or
+        #: stays empty (the recorder only logs each fix once and counts them).
+        self.keep_records = keep_records
+        self.counts: Counter[str] = Counter()
         self._truth: dict[int, dict[str, np.ndarray]] = {}
         self._ticks: deque[int] = deque()  # the ticks in _truth, oldest first
         self._pending: list[PoseReport] = []
@@ -148,9 +153,39 @@ class FixScorer:
             self.unscorable += 1
             return []
         record = score(pose, truth[pose.robot], self.dt_s)
-        self.records.append(record)
+        self.counts[record.robot] += 1
+        if self.keep_records:
+            self.records.append(record)
         return [record]
 
     def scored(self, robot: str) -> int:
         """How many fixes of ``robot`` have been scored."""
-        return sum(1 for r in self.records if r.robot == robot)
+        return self.counts[robot]
+
+
+class LatencyHistogram:
+    """Percentiles of a run's tick latencies in constant memory (a run may last days).
+
+    Latencies fall into geometric bins ``[LOW * RATIO**k, LOW * RATIO**(k+1))`` from ``LOW`` =
+    1 us to ``HIGH`` = 1000 s; a percentile is read as its bin's geometric centre, within
+    ``sqrt(RATIO) - 1`` = 0.25 % of the exact value (values outside the range are clamped).
+    """
+
+    LOW, HIGH, RATIO = 1e-6, 1e3, 1.005
+
+    def __init__(self) -> None:
+        self._log_ratio = math.log(self.RATIO)
+        self.counts = np.zeros(int(np.ceil(np.log(self.HIGH / self.LOW) / self._log_ratio)), dtype=np.int64)
+        self.total = 0
+
+    def add(self, seconds: float) -> None:
+        k = int(math.log(max(seconds, self.LOW) / self.LOW) / self._log_ratio)  # once per tick: no numpy
+        self.counts[min(k, len(self.counts) - 1)] += 1
+        self.total += 1
+
+    def percentile(self, q: float) -> float:
+        """The ``q``-th percentile (0-100) in seconds; NaN when empty."""
+        if self.total == 0:
+            return float("nan")
+        k = int(np.searchsorted(np.cumsum(self.counts), max(q / 100.0 * self.total, 1)))
+        return float(self.LOW * self.RATIO ** (min(k, len(self.counts) - 1) + 0.5))

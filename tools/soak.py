@@ -1,8 +1,10 @@
 """Soak run: a swarm of N robot processes for many ticks; memory must stay flat, no tick lost.
 
 Runs 3 beacons + N - 3 agents (random moves, the paper protocol, fixes enough to outlast the
-run) for ``--ticks`` ticks, samples every process's RSS once the swarm is up and again at the
-end, and checks the medium ran every tick (lockstep: a lost tick would stall or skip it) and
+run) for ``--ticks`` ticks, samples every process's RSS once the swarm is up, again after a
+warm-up (the first ``WARMUP`` of the ticks: the recorder's first truth, blueprint and rerun's
+buffers), and at the end; memory is flat when the end is within ``FLAT`` of the post-warm-up
+sample (both samples are printed). It checks the medium ran every tick (lockstep: a lost tick would stall or skip it) and
 every fix of every agent was scored. Prints a line per process and the verdict.
 
     python tools/soak.py [--n 16] [--ticks 20000] [--json PATH]
@@ -25,6 +27,8 @@ from swarm.launcher import Launcher  # noqa: E402
 
 #: RSS may grow by at most this fraction (plus a MiB of slack) between start and end to count as flat.
 FLAT = 0.05
+#: The fraction of the ticks run before the start sample.
+WARMUP = 0.1
 
 
 def soak(n: int, ticks: int, workdir: Path) -> dict:
@@ -34,17 +38,23 @@ def soak(n: int, ticks: int, workdir: Path) -> dict:
     try:
         launcher.start(timeout_s=120)
         pids = {name: child.process.pid for name, child in launcher.children.items()}
-        time.sleep(1.0)  # let every process reach its steady state before the first sample
-        start = {name: rss_mib(pid) for name, pid in pids.items()}
-        ok = launcher.wait_finished(timeout_s=3600)
+        up = {name: rss_mib(pid) for name, pid in pids.items()}
+        start: dict[str, float] = {}
+
+        def after_warmup(running: Launcher) -> None:
+            if not start and running.progress.tick >= WARMUP * ticks:
+                start.update({name: rss_mib(pid) for name, pid in pids.items()})
+
+        ok = launcher.wait_finished(timeout_s=3600, on_progress=after_warmup)
         end = {name: rss_mib(pid) for name, pid in pids.items()}
+        start = start or up  # a run too short to report its progress
     finally:
         code = launcher.stop()
     summary = launcher.summary()
     timing = summary["timing"]
     counted = launcher.progress.fixes
     scored = {rid: launcher.scorer.scored(rid) for rid in counted}
-    rows = [{"process": name, "rss_start_mib": start[name], "rss_end_mib": end[name],
+    rows = [{"process": name, "rss_up_mib": up[name], "rss_start_mib": start[name], "rss_end_mib": end[name],
              "flat": end[name] <= start[name] * (1 + FLAT) + 1.0} for name in pids]
     return {
         "n": n, "ticks_requested": ticks, "ticks_run": timing.get("ticks"), "wall_s": timing.get("wall_s"),
@@ -64,7 +74,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     result = soak(args.n, args.ticks, Path(tempfile.mkdtemp(prefix="soak-")))
     for row in result["processes"]:
-        print(f"{row['process']:<10} RSS {row['rss_start_mib']:6.1f} -> {row['rss_end_mib']:6.1f} MiB"
+        print(f"{row['process']:<10} RSS {row['rss_up_mib']:6.1f} up, {row['rss_start_mib']:6.1f} after warm-up "
+              f"-> {row['rss_end_mib']:6.1f} MiB at the end"
               f"{'' if row['flat'] else '  GREW'}")
     print(f"soak: {result['n']} robots, {result['ticks_run']}/{result['ticks_requested']} ticks in "
           f"{result['wall_s']:.0f} s ({result['ticks_per_s']:.0f} ticks/s); fixes scored "
