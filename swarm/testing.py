@@ -123,13 +123,14 @@ if pytest is not None:
     def swarm_launch(tmp_path):
         """Start swarms: ``run = swarm_launch(scenario=None, overrides=(), **options)``.
 
-        Each run records into ``tmp_path``; all are stopped when the test ends."""
+        Each run records and logs into ``tmp_path``; all are stopped when the test ends."""
         contexts = []
 
         def start(scenario=None, overrides=(), **options) -> SwarmRun:
             n = len(contexts)
             options.setdefault("record", tmp_path / f"session-{n}.rrd")
             options.setdefault("summary", tmp_path / f"summary-{n}.json")
+            options.setdefault("log_dir", tmp_path / f"logs-{n}")
             context = launched(scenario, overrides, **options)
             run = context.__enter__()
             contexts.append(context)
