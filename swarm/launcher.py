@@ -12,6 +12,7 @@ only the launcher, which stops them in that order) and die with the launcher if 
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import platform
@@ -22,6 +23,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from importlib import metadata
@@ -32,10 +34,9 @@ from .bus import Bus, BusConfig
 from .config import Scenario, ScenarioError, load_scenario
 from .evaluate import FixRecord, FixScorer, format_table, per_robot_table
 from .keys import Keys, KeyExprError
-from .process import Mailbox, die_with_parent
+from .process import STOP_GRACE_S, Mailbox, die_with_parent
 from .hosts import load_hosts
 from .security import make_tls, read_credentials, write_run_security
-from .spawner import SpawnedProcess, Spawner
 
 #: Grace periods of the shutdown sequence, seconds.
 EXIT_GRACE_S = 2.0
@@ -156,9 +157,9 @@ class Launcher:
     def _spawn(self, name: str, kind: str, args: list[str], prefix: list[str] = ()) -> Child:
         """Start ``swarm <args>`` (on another host when ``prefix`` is a shell prefix such as
         ``ip netns exec NAME`` or ``ssh HOST``). Robots are forked by that host's spawner
-        (:mod:`swarm.spawner`); the services start as fresh interpreters."""
+        (:mod:`swarm.spawner`) where :func:`forks_robots`; the rest start as fresh interpreters."""
         log_path = self.log_dir / f"{name}.log"  # a restarted process appends to its log
-        if kind == "robot":
+        if kind == "robot" and forks_robots(list(prefix)):
             key = tuple(prefix)
             if key not in self.spawners:
                 self.spawners[key] = Spawner(list(prefix), self.log_dir / f"spawner-{len(self.spawners)}.log")
@@ -167,7 +168,8 @@ class Launcher:
             with open(log_path, "ab") as log:
                 process = subprocess.Popen(
                     [*prefix, sys.executable, "-m", "swarm.cli", *args],
-                    stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, preexec_fn=die_with_parent,
+                    stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                    preexec_fn=functools.partial(die_with_parent, os.getpid()),
                 )
         child = Child(name, kind, process, log_path, list(args), list(prefix))
         self.children[name] = child
@@ -291,6 +293,10 @@ class Launcher:
             code = child.exit_code
             if code is not None and not child.stopping and all(c["name"] != child.name for c in self.crashed):
                 self.crashed.append({"name": child.name, "kind": child.kind, "exit_code": code})
+        for i, spawner in enumerate(self.spawners.values()):
+            name = f"spawner-{i}"
+            if spawner.died and all(c["name"] != name for c in self.crashed):
+                self.crashed.append({"name": name, "kind": "spawner", "exit_code": spawner.popen.poll()})
 
     def _handle(self, item: tuple) -> None:
         kind = item[0]
@@ -332,8 +338,8 @@ class Launcher:
         return self.progress.state in ("finished", "aborted")
 
     def infrastructure_failure(self) -> dict | None:
-        """The first crashed router or medium, which ends any run."""
-        return next((c for c in self.crashed if c["kind"] in ("router", "medium")), None)
+        """The first crashed router, medium or spawner (its robots die with it), which ends any run."""
+        return next((c for c in self.crashed if c["kind"] in ("router", "medium", "spawner")), None)
 
     def wait_finished(self, timeout_s: float | None = None, on_progress=None) -> bool:
         """Follow the run until the medium announces its end; False on timeout or a dead
@@ -387,7 +393,7 @@ class Launcher:
         """Send ``signum`` to process ``name`` (a robot id, ``medium``, ``recorder``, ``router``)."""
         child = self.children[name]  # a fault, not a stop: if it exits, it is reported as crashed
         child.paused = signum == signal.SIGSTOP or (child.paused and signum != signal.SIGCONT)
-        os.kill(child.process.pid, signum)
+        child.process.send_signal(signum)
 
     # -- stopping -----------------------------------------------------------------------------
 
@@ -409,8 +415,11 @@ class Launcher:
             [c for c in self.children.values() if c.kind in ("robot", "medium") and c.kind != host],
             [c for c in self.children.values() if c.kind == "recorder"],
         ]
-        for group, grace in zip(order, (EXIT_GRACE_S, RECORDER_GRACE_S)):
-            self._stop_group(group, grace=grace)
+        # With the router or the medium dead the shutdown message may reach nobody: the
+        # recorder is told by SIGTERM at once instead of after its (long) grace.
+        cut_off = self.infrastructure_failure() is not None
+        self._stop_group(order[0], grace=EXIT_GRACE_S)
+        self._stop_group(order[1], terminate=cut_off, grace=RECORDER_GRACE_S)
         if self.bus is not None:
             self.poll(0.0)
             self.bus.close()
@@ -426,7 +435,7 @@ class Launcher:
         for child in group:
             child.stopping = True
             if child.paused:
-                os.kill(child.process.pid, signal.SIGCONT)
+                child.process.send_signal(signal.SIGCONT)
             if terminate and child.exit_code is None:
                 child.process.send_signal(signal.SIGTERM)
         for sig, wait_s in ((None, grace), (signal.SIGTERM, TERM_GRACE_S), (signal.SIGKILL, TERM_GRACE_S)):
@@ -591,8 +600,167 @@ def launch(
         file=out,
     )
     for crash in launcher.crashed:
-        child = launcher.children[crash["name"]]
-        print(f"swarm: {crash['kind']} {crash['name']} (pid {child.process.pid}) exited with code {crash['exit_code']}; log: {child.log_path}", file=out)
+        child = launcher.children.get(crash["name"])
+        pid, log = (child.process.pid, child.log_path) if child else (None, launcher.log_dir / f"{crash['name']}.log")
+        print(f"swarm: {crash['kind']} {crash['name']} (pid {pid}) exited with code {crash['exit_code']}; log: {log}", file=out)
     if interrupted:
         return EXIT_INTERRUPTED
     return code
+
+
+# --- robots forked by a spawner (swarm/spawner.py speaks the other end) ------------------------
+
+#: Seconds the launcher waits for a spawner to answer a fork request.
+SPAWN_TIMEOUT_S = 30.0
+#: Seconds a spawner gets to stop what is left of its children and exit once its stdin closes.
+SPAWNER_CLOSE_S = 2 * STOP_GRACE_S + 2.0
+#: Seconds between looks at a robot orphaned by its spawner's death (nobody reports its exit).
+ORPHAN_POLL_S = 0.05
+
+
+def forks_robots(prefix: list[str]) -> bool:
+    """Whether robots behind ``prefix`` can be forked by a spawner: on this machine (no prefix)
+    or in a network namespace of it, where pids and files are this machine's. Behind any other
+    prefix (``ssh HOST``) they start as fresh interpreters."""
+    return not prefix or list(prefix[:3]) == ["ip", "netns", "exec"]
+
+
+class SpawnedProcess:
+    """A robot forked by a :class:`Spawner`: the part of :class:`subprocess.Popen` the launcher uses."""
+
+    def __init__(self, spawner: Spawner, pid: int) -> None:
+        self.spawner, self.pid = spawner, pid
+
+    @property
+    def returncode(self) -> int | None:
+        return self.poll()
+
+    def poll(self) -> int | None:
+        return self.spawner.exit_code(self.pid)
+
+    def wait(self, timeout: float | None = None) -> int:
+        code = self.spawner.wait_exit(self.pid, timeout)
+        if code is None:
+            raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout)
+        return code
+
+    def send_signal(self, signum: int) -> None:
+        if self.poll() is None:  # never signal a pid whose exit is known (it may be reused)
+            try:
+                os.kill(self.pid, signum)
+            except ProcessLookupError:
+                pass  # reaped by the spawner; its exit code is on the way
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+
+class Spawner:
+    """Starts ``swarm spawner`` (behind a host's shell prefix) and forks robots through it."""
+
+    def __init__(self, prefix: list[str], log_path: Path) -> None:
+        self.log_path = log_path
+        env = dict(os.environ, OPENBLAS_NUM_THREADS="1")  # see swarm/spawner.py: fork single-threaded
+        with open(log_path, "ab") as log:
+            self.popen = subprocess.Popen(
+                [*prefix, sys.executable, "-m", "swarm.cli", "spawner"], stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE, stderr=log, env=env, preexec_fn=functools.partial(die_with_parent, os.getpid()),
+            )
+        self._changed = threading.Condition()
+        self._started: dict[str, int | str] = {}  # name -> pid, or the reason it could not fork
+        self._exits: dict[int, int] = {}
+        self._gone = False
+        self.closing = False
+        self._reader = threading.Thread(target=self._read, name="spawner-replies", daemon=True)
+        self._reader.start()
+
+    def spawn(self, name: str, argv: list[str], log_path: Path) -> SpawnedProcess:
+        """Fork ``swarm <argv>`` as process ``name``; returns once it has a pid."""
+        request = json.dumps({"name": name, "argv": argv, "log": str(log_path)}).encode() + b"\n"
+        with self._changed:
+            self._started.pop(name, None)
+        try:
+            self.popen.stdin.write(request)
+            self.popen.stdin.flush()
+        except (BrokenPipeError, ValueError):
+            raise RuntimeError(f"the spawner has exited (code {self.popen.poll()}); cannot start {name}") from None
+        with self._changed:
+            if not self._changed.wait_for(lambda: name in self._started or self._gone, SPAWN_TIMEOUT_S):
+                raise RuntimeError(f"the spawner did not start {name} within {SPAWN_TIMEOUT_S:.0f} s")
+            started = self._started.get(name)
+        if not isinstance(started, int):
+            raise RuntimeError(f"the spawner could not start {name}: {started or 'it exited'}")
+        return SpawnedProcess(self, started)
+
+    @property
+    def died(self) -> bool:
+        """The spawner process ended while the launcher still needed it."""
+        return not self.closing and self.popen.poll() is not None
+
+    def exit_code(self, pid: int) -> int | None:
+        with self._changed:
+            return self._exit_code(pid)
+
+    def wait_exit(self, pid: int, timeout: float | None) -> int | None:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        with self._changed:
+            while self._exit_code(pid) is None:
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0:
+                    return None
+                step = left
+                if self._gone:  # nobody reports exits any more: look again now and then
+                    step = ORPHAN_POLL_S if left is None else min(left, ORPHAN_POLL_S)
+                self._changed.wait(step)
+            return self._exit_code(pid)
+
+    def _exit_code(self, pid: int) -> int | None:
+        if pid in self._exits:
+            return self._exits[pid]
+        if self._gone and not _running(pid):
+            return -signal.SIGTERM  # orphaned by the spawner's death: its parent-death signal
+        return None
+
+    def _read(self) -> None:
+        try:
+            for line in self.popen.stdout:
+                try:
+                    message = json.loads(line)
+                except ValueError:
+                    continue  # not the protocol (a library writing to stdout): never fatal
+                with self._changed:
+                    if "exit_code" in message:
+                        self._exits[message["pid"]] = message["exit_code"]
+                    else:
+                        if "pid" in message:  # a pid the kernel reused: its old exit is not this one's
+                            self._exits.pop(message["pid"], None)
+                        self._started[message["name"]] = message.get("pid", message.get("error"))
+                    self._changed.notify_all()
+        finally:
+            with self._changed:
+                self._gone = True
+                self._changed.notify_all()
+
+    def close(self) -> None:
+        """End the spawner: it stops the children it still has, reports them and exits."""
+        self.closing = True
+        try:
+            self.popen.stdin.close()
+        except OSError:
+            pass
+        try:
+            self.popen.wait(SPAWNER_CLOSE_S)
+        except subprocess.TimeoutExpired:
+            self.popen.kill()
+            self.popen.wait()
+        self._reader.join(SPAWNER_CLOSE_S)
+        self.popen.stdout.close()
+
+
+def _running(pid: int) -> bool:
+    """Whether ``pid`` is a live process (a zombie has ended: only its parent has not reaped it)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return False
+    return fields[0] != "Z"

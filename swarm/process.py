@@ -20,17 +20,23 @@ STOP_GRACE_S = 4.0
 REJECTION_LOG_INTERVAL_S = 5.0
 
 
-def die_with_parent() -> None:
-    """Start a session of its own (a terminal's Ctrl-C reaches only the launcher, which stops
-    everyone in order) and get SIGTERM when the parent dies. Runs in a fresh child process."""
-    parent = os.getppid()
+try:  # looked up here, in the parent: a child forked from a threaded process must not dlopen
+    _prctl = ctypes.CDLL(None, use_errno=True).prctl
+except (OSError, AttributeError):  # not Linux
+    _prctl = None
+PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(parent: int) -> None:
+    """In a fresh child of process ``parent`` (its pid, taken before the fork): start a session
+    of its own (a terminal's Ctrl-C reaches only the launcher, which stops everyone in order)
+    and get SIGTERM when the parent dies."""
     os.setsid()
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
+    if _prctl is None:
         return
-    if os.getppid() != parent:  # the parent died before the signal was armed
-        os.kill(os.getpid(), signal.SIGTERM)
+    _prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    if os.getppid() != parent:  # the parent died before the signal was armed; its handlers
+        os.kill(os.getpid(), signal.SIGKILL)  # may still be installed here: no SIGTERM
 
 
 def setup_logging(name: str) -> logging.Logger:

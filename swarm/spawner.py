@@ -10,13 +10,17 @@ pid, session id (``setsid``), log file and exit code, and it dies with the spawn
 The spawner forks only while it is single-threaded: ``fork`` copies only the calling thread, so
 a thread holding a lock at that moment would leave the child deadlocked. Zenoh starts its
 threads with the first session (the spawner opens none), and OpenBLAS is told to start none
-(``OPENBLAS_NUM_THREADS=1``, set by :class:`Spawner`; robots do only tiny linear algebra).
+(``OPENBLAS_NUM_THREADS=1``, set by :class:`swarm.launcher.Spawner`; robots do only tiny linear
+algebra).
 
 Protocol, one JSON object per line. Launcher -> spawner (stdin): ``{"name", "argv", "log"}``,
 fork ``swarm <argv>`` with stdout and stderr appended to ``log``. Spawner -> launcher (stdout):
 ``{"name", "pid"}`` (or ``{"name", "error"}``) for each request, and ``{"pid", "exit_code"}``
-when a child ends (``exit_code`` as :mod:`subprocess` reports it: negative for a signal). The
-spawner exits when its stdin closes; its children then get SIGTERM (their parent-death signal).
+when a child ends (``exit_code`` as :mod:`subprocess` reports it: negative for a signal). When
+its stdin closes, the spawner stops the children it still has (SIGTERM, then SIGKILL after
+``STOP_GRACE_S``), reports their exit codes and exits. The launcher's end is
+:class:`swarm.launcher.Spawner`; this module holds only what the spawner process (and so every
+robot) imports.
 """
 
 from __future__ import annotations
@@ -26,32 +30,28 @@ import logging
 import os
 import select
 import signal
-import subprocess
 import sys
-import threading
 import time
 import traceback
-from pathlib import Path
 
-from .process import die_with_parent
-
-#: Seconds the launcher waits for the spawner to answer a fork request.
-SPAWN_TIMEOUT_S = 30.0
-#: Seconds the spawner gets to exit once its stdin is closed.
-CLOSE_TIMEOUT_S = 5.0
-#: Seconds between looks at a child orphaned by the spawner's death (nobody reports its exit).
-ORPHAN_POLL_S = 0.05
+from .process import STOP_GRACE_S, die_with_parent
 
 
 # --- the spawner process -----------------------------------------------------------------------
 
 
-def serve_spawner() -> int:
-    """Fork a robot process per request on stdin until stdin closes (``swarm spawner``)."""
-    from . import cli, node  # noqa: F401  imported once here, shared by every child
+def preload() -> None:
+    """Import what every robot runs, once, before the first fork: the command line, the robot
+    process and the default localizer (another one loads in the robot that uses it)."""
+    from . import cli, node  # noqa: F401
     from .estimators import get_estimator
 
-    get_estimator("paper")  # the default localizer (the others load on first use in the child)
+    get_estimator("paper")
+
+
+def serve_spawner() -> int:
+    """Fork a robot process per request on stdin until stdin closes (``swarm spawner``)."""
+    preload()
     requests, replies = sys.stdin.buffer.fileno(), sys.stdout.buffer
     wake_r, wake_w = os.pipe()
     for fd in (wake_r, wake_w):
@@ -64,17 +64,20 @@ def serve_spawner() -> int:
         replies.write(json.dumps(message).encode() + b"\n")
         replies.flush()
 
-    pending = b""
+    pending, children = b"", set()
     while True:
         readable, _, _ = select.select([requests, wake_r], [], [])
         if wake_r in readable:
             while _drain(wake_r):
                 pass
             for pid, code in _reap():
+                children.discard(pid)
                 reply({"pid": pid, "exit_code": code})
         if requests in readable:
             data = os.read(requests, 65536)
             if not data:
+                for pid, code in _stop_children(children):
+                    reply({"pid": pid, "exit_code": code})
                 return 0
             pending += data
             *lines, pending = pending.split(b"\n")
@@ -85,6 +88,7 @@ def serve_spawner() -> int:
                 except OSError as exc:
                     reply({"name": request["name"], "error": str(exc)})
                 else:
+                    children.add(pid)
                     reply({"name": request["name"], "pid": pid})
 
 
@@ -107,14 +111,43 @@ def _reap() -> list[tuple[int, int]]:
         ended.append((pid, os.waitstatus_to_exitcode(status)))
 
 
+def _stop_children(children: set[int]) -> list[tuple[int, int]]:
+    """SIGTERM the children still running, SIGKILL those left after ``STOP_GRACE_S``; their exit
+    codes. (The launcher stops its robots before it closes the spawner: normally none are left.)"""
+    ended = []
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        for pid in children:
+            try:
+                os.kill(pid, sig)
+            except ProcessLookupError:
+                pass
+        deadline = time.monotonic() + STOP_GRACE_S
+        while children and time.monotonic() < deadline:
+            for pid, code in _reap():
+                children.discard(pid)
+                ended.append((pid, code))
+            time.sleep(0.01)
+    return ended
+
+
 def _fork(argv: list[str], log: str, close: tuple[int, ...]) -> int:
     """Fork a child that runs ``swarm <argv>``; the parent gets its pid."""
     threads = len(os.listdir("/proc/self/task"))  # native threads too, not only Python's
     if threads != 1:  # see the module docstring
         raise OSError(f"the spawner has {threads} threads; it forks only with one")
+    spawner = os.getpid()
     log_fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
-    ready_r, ready_w = os.pipe()
-    pid = os.fork()
+    try:
+        ready_r, ready_w = os.pipe()
+    except OSError:
+        os.close(log_fd)
+        raise
+    try:
+        pid = os.fork()
+    except OSError:
+        for fd in (log_fd, ready_r, ready_w):
+            os.close(fd)
+        raise
     if pid:
         os.close(log_fd)
         os.close(ready_w)
@@ -124,7 +157,7 @@ def _fork(argv: list[str], log: str, close: tuple[int, ...]) -> int:
     code = 1
     try:
         os.close(ready_r)
-        die_with_parent()
+        die_with_parent(spawner)
         os.close(ready_w)
         signal.set_wakeup_fd(-1)
         signal.signal(signal.SIGCHLD, signal.SIG_DFL)
@@ -153,129 +186,3 @@ def _fork(argv: list[str], log: str, close: tuple[int, ...]) -> int:
             except (OSError, ValueError):
                 pass
         os._exit(code)
-
-
-# --- the launcher's end ------------------------------------------------------------------------
-
-
-class SpawnedProcess:
-    """A robot forked by a :class:`Spawner`: the part of :class:`subprocess.Popen` the launcher uses."""
-
-    def __init__(self, spawner: Spawner, pid: int) -> None:
-        self.spawner, self.pid = spawner, pid
-
-    @property
-    def returncode(self) -> int | None:
-        return self.poll()
-
-    def poll(self) -> int | None:
-        return self.spawner.exit_code(self.pid)
-
-    def wait(self, timeout: float | None = None) -> int:
-        code = self.spawner.wait_exit(self.pid, timeout)
-        if code is None:
-            raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout)
-        return code
-
-    def send_signal(self, signum: int) -> None:
-        if self.poll() is None:  # never signal a pid that may have been reused
-            os.kill(self.pid, signum)
-
-    def kill(self) -> None:
-        self.send_signal(signal.SIGKILL)
-
-
-class Spawner:
-    """Starts ``swarm spawner`` (behind a host's shell prefix) and forks robots through it."""
-
-    def __init__(self, prefix: list[str], log_path: Path) -> None:
-        env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
-        with open(log_path, "ab") as log:
-            self.popen = subprocess.Popen(
-                [*prefix, sys.executable, "-m", "swarm.cli", "spawner"],
-                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, env=env, preexec_fn=die_with_parent,
-            )
-        self._changed = threading.Condition()
-        self._started: dict[str, int | str] = {}  # name -> pid, or the reason it could not fork
-        self._exits: dict[int, int] = {}
-        self._gone = False
-        self._reader = threading.Thread(target=self._read, name="spawner-replies", daemon=True)
-        self._reader.start()
-
-    def spawn(self, name: str, argv: list[str], log_path: Path) -> SpawnedProcess:
-        """Fork ``swarm <argv>`` as process ``name``; returns once it has a pid."""
-        request = json.dumps({"name": name, "argv": argv, "log": str(log_path)}).encode() + b"\n"
-        with self._changed:
-            self._started.pop(name, None)
-        try:
-            self.popen.stdin.write(request)
-            self.popen.stdin.flush()
-        except (BrokenPipeError, ValueError):
-            raise RuntimeError(f"the spawner has exited (code {self.popen.poll()}); cannot start {name}") from None
-        with self._changed:
-            if not self._changed.wait_for(lambda: name in self._started or self._gone, SPAWN_TIMEOUT_S):
-                raise RuntimeError(f"the spawner did not start {name} within {SPAWN_TIMEOUT_S:.0f} s")
-            started = self._started.get(name)
-        if not isinstance(started, int):
-            raise RuntimeError(f"the spawner could not start {name}: {started or 'it exited'}")
-        return SpawnedProcess(self, started)
-
-    def exit_code(self, pid: int) -> int | None:
-        with self._changed:
-            return self._exit_code(pid)
-
-    def wait_exit(self, pid: int, timeout: float | None) -> int | None:
-        deadline = None if timeout is None else time.monotonic() + timeout
-        with self._changed:
-            while self._exit_code(pid) is None:
-                left = None if deadline is None else deadline - time.monotonic()
-                if left is not None and left <= 0:
-                    return None
-                step = left
-                if self._gone:  # nobody reports exits any more: look again now and then
-                    step = ORPHAN_POLL_S if left is None else min(left, ORPHAN_POLL_S)
-                self._changed.wait(step)
-            return self._exit_code(pid)
-
-    def _exit_code(self, pid: int) -> int | None:
-        if pid in self._exits:
-            return self._exits[pid]
-        if self._gone and not _exists(pid):
-            return -signal.SIGTERM  # orphaned by the spawner's death: its parent-death signal
-        return None
-
-    def _read(self) -> None:
-        for line in self.popen.stdout:
-            message = json.loads(line)
-            with self._changed:
-                if "exit_code" in message:
-                    self._exits[message["pid"]] = message["exit_code"]
-                else:
-                    self._started[message["name"]] = message.get("pid", message.get("error"))
-                self._changed.notify_all()
-        with self._changed:
-            self._gone = True
-            self._changed.notify_all()
-
-    def close(self) -> None:
-        """End the spawner (after its children: any left get SIGTERM from their parent's death)."""
-        try:
-            self.popen.stdin.close()
-        except OSError:
-            pass
-        try:
-            self.popen.wait(CLOSE_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            self.popen.kill()
-            self.popen.wait()
-        self._reader.join(CLOSE_TIMEOUT_S)
-
-
-def _exists(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True

@@ -38,21 +38,23 @@ def test_each_boundary_library_is_imported_by_one_module(module):
 
 
 def robot_import_closure() -> set[str]:
-    """``sys.modules`` of a fresh interpreter after the imports of ``swarm robot``."""
-    code = "import json, sys; import swarm.cli, swarm.node; print(json.dumps(sorted(sys.modules)))"
+    """``sys.modules`` of the spawner before its first fork (``swarm spawner``): what every robot
+    forked from it carries."""
+    code = ("import json, sys; import swarm.cli; from swarm.spawner import preload; preload();"
+            "print(json.dumps(sorted(sys.modules)))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
     return set(json.loads(out.stdout))
 
 
 def test_a_robot_process_imports_no_recorder_no_openssl_and_no_unused_localizer():
     modules = robot_import_closure()
-    assert "swarm.node" in modules and "swarm.protocol" in modules
+    assert {"swarm.node", "swarm.protocol", "swarm.spawner", "swarm.estimators.paper"} <= modules
     forbidden = {
         "rerun", "services.recorder",  # only the recorder logs
         "_hashlib", "ssl",  # OpenSSL
         "tempfile", "shutil", "subprocess",  # importlib.resources, security's key generation
         "swarm.security", "swarm.launcher", "swarm.sim", "swarm.crlb",
-        "swarm.estimators.paper", "swarm.estimators.ml", "swarm.estimators.surveyed",  # loaded on first use
+        "swarm.estimators.ml", "swarm.estimators.surveyed",  # loaded on first use (paper: the default)
     }
     assert modules & forbidden == set()
 

@@ -8,8 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from swarm.launcher import free_port
-from swarm.spawner import Spawner
+from swarm.launcher import Spawner, forks_robots, free_port
 
 
 @pytest.fixture
@@ -21,6 +20,13 @@ def spawner(tmp_path):
 
 def parent_of(pid: int) -> int:
     return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+
+
+def running(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
 
 
 def wait_for_log(path: Path, text: str, timeout_s: float = 30.0) -> None:
@@ -57,19 +63,37 @@ def test_a_child_is_its_own_process_in_its_own_session(spawner, tmp_path):
     child.kill()  # a child that has ended is never signalled again (its pid may be reused)
 
 
-def test_children_stop_on_sigterm_and_die_with_the_spawner(tmp_path):
+def test_closing_the_spawner_stops_its_children_and_reports_how_they_ended(tmp_path):
     spawner = Spawner([], tmp_path / "spawner.log")
     try:
         first = spawner.spawn("first", router_argv(), tmp_path / "first.log")
         second = spawner.spawn("second", router_argv(), tmp_path / "second.log")
         wait_for_log(tmp_path / "first.log", "listening on")
+        wait_for_log(tmp_path / "second.log", "listening on")
         first.send_signal(signal.SIGTERM)
         assert first.wait(30) == 0  # a clean stop, as a fresh process would make
     finally:
         spawner.close()
-    assert second.wait(30) == -signal.SIGTERM  # its parent-death signal
+    assert second.wait(30) == 0  # the spawner's SIGTERM on close, and its real exit code
     with pytest.raises(ProcessLookupError):
         os.kill(second.pid, 0)
+
+
+def test_children_die_with_a_killed_spawner(tmp_path):
+    spawner = Spawner([], tmp_path / "spawner.log")
+    try:
+        child = spawner.spawn("child", router_argv(), tmp_path / "child.log")
+        spawner.popen.kill()  # no chance to stop them: their parent-death signal does
+        assert child.wait(30) == -signal.SIGTERM
+        assert spawner.died
+    finally:
+        spawner.close()
+    assert not running(child.pid)  # gone, or a zombie of whoever adopted it
+
+
+def test_robots_are_forked_only_where_pids_and_files_are_this_machine_s():
+    assert forks_robots([]) and forks_robots(["ip", "netns", "exec", "lab-1"])
+    assert not forks_robots(["ssh", "core.lab"])
 
 
 def test_a_spawner_that_is_gone_refuses_new_children(tmp_path):
