@@ -37,9 +37,10 @@ All positions are in the beacons' global frame (A at the origin, B on +x).
 
 from __future__ import annotations
 
+import functools
+import importlib.util
 import os
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -53,7 +54,7 @@ from swarm.bus import BusConfig, open_bus
 from swarm.evaluate import FixRecord, FixScorer
 from swarm.keys import KeyExprError, Keys
 from swarm.messages import RADIO_OFF, Inbox
-from swarm.process import Mailbox, arm_watchdog, setup_logging, stop_on_signals
+from swarm.process import STOP_GRACE_S, Mailbox, arm_watchdog, die_with_parent, setup_logging, stop_on_signals
 
 APP_ID = "rssi-swarm"
 #: After the file is final, a recorder streaming to a viewer waits at most this long to exit.
@@ -70,10 +71,14 @@ TRAIL_POINTS = 400
 CHUNK_S = 1.0
 #: The file is written without rerun's footer (a manifest of every chunk, which rerun-sdk keeps in
 #: memory until the file closes: the recorder grew ~0.35 MiB/s at 16 robots) and finalized at the
-#: end: ``rerun rrd optimize`` compacts the chunks and writes the footer, within this many seconds
-#: (a session it cannot finalize stays a valid, footer-less .rrd).
+#: end: ``rerun rrd optimize`` compacts the chunks and writes the footer, within this many seconds.
+#: Stopped by a signal, the recorder finalizes within what its watchdog leaves (STOP_GRACE_S from
+#: the signal) less ``WATCHDOG_MARGIN_S``. A session it cannot finalize in time stays a valid,
+#: footer-less .rrd.
 FINALIZE_TIMEOUT_S = 60.0
-SIGNALLED_FINALIZE_S = 2.0
+WATCHDOG_MARGIN_S = 1.0
+#: After the robots have left, messages are still taken for this long, seconds (see run_recorder).
+LAST_WORDS_S = 0.25
 #: On shutdown, wait at most this long for fixes the medium counted but that have not arrived
 #: (the launcher's grace for the recorder is longer).
 DRAIN_TIMEOUT_S = 2.0
@@ -308,15 +313,27 @@ def open_recording(run: str, output: str) -> rr.RecordingStream:
     return rec
 
 
+def rerun_executable() -> str:
+    """The rerun command-line binary itself: the one rerun-sdk ships (``rerun_cli/rerun``), else
+    ``rerun`` on the PATH (the ``rerun`` script is a Python wrapper that runs it as a child)."""
+    spec = importlib.util.find_spec("rerun_cli")
+    if spec is not None and spec.origin is not None:
+        shipped = Path(spec.origin).with_name("rerun")
+        if shipped.exists():
+            return str(shipped)
+    return "rerun"
+
+
 def finalize_recording(output: str, log, timeout_s: float = FINALIZE_TIMEOUT_S) -> bool:
     """Compact ``output``'s chunks and give it its footer (``rerun rrd optimize``, written aside
     and moved over ``output`` only when complete); False, with a warning, if that failed."""
     path = Path(output)
-    aside = path.with_name(f"{path.stem}.finalizing{path.suffix}")
-    rerun = Path(sys.executable).with_name("rerun")
-    command = [str(rerun) if rerun.exists() else "rerun", "rrd", "optimize", str(path), "-o", str(aside)]
+    aside = path.with_name(f"{path.stem}.finalizing.rrd")
+    command = [rerun_executable(), "rrd", "optimize", str(path), "-o", str(aside)]
     try:
-        done = subprocess.run(command, capture_output=True, text=True, timeout=timeout_s)
+        # Dies with the recorder; a timeout kills the optimizer itself (not a wrapper around it).
+        done = subprocess.run(command, capture_output=True, text=True, timeout=timeout_s,
+                              preexec_fn=functools.partial(die_with_parent, os.getpid()))
         if done.returncode == 0:
             os.replace(aside, path)
             log.info("finalized %s: chunks compacted, footer written", output)
@@ -353,7 +370,7 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
     if bus is None:
         return EXIT_BUS
     counts = {"rejected": 0}
-    signalled = False
+    signalled_at = None  # a signal arms the watchdog: the finalize must end before it fires
     try:
         with bus:
             post = mailbox.post
@@ -369,26 +386,10 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
             listening_to_rx = None
             robots_alive: set[str] = set()
             bus.watch_liveliness(keys.alive("robot", "*"), lambda k, up: post("alive", up, k))
-            # On shutdown, wait (bounded) for the fixes in flight and for the robots to leave:
-            # their last words (rejection counts) come just before they do.
-            while stop_at is None or (time.monotonic() < stop_at and not (recorder.complete() and not robots_alive)):
-                item = mailbox.take(0.2)
-                if item is None:
-                    continue
-                if item[0] == "alive":
-                    (robots_alive.add if item[1] else robots_alive.discard)(item[2])
-                    continue
+            def record(item: tuple) -> None:
+                """Log one message of the run (a truth, pose, event, status or inbox)."""
+                nonlocal listening_to_rx
                 kind, payload = item[0], item[1]
-                if kind == "signal":
-                    signalled = True
-                    # After a finished run, wait briefly for fixes still in flight; else stop now.
-                    stop_at = stop_at or time.monotonic() + (DRAIN_TIMEOUT_S if recorder.finished else 0.0)
-                    continue
-                if kind == "control":
-                    # The launcher's shutdown and the medium's final status come from different
-                    # sessions and may arrive in either order: wait (bounded) for both.
-                    stop_at = stop_at or time.monotonic() + DRAIN_TIMEOUT_S
-                    continue
                 try:
                     if kind == "truth":
                         recorder.truth(*codec.decode_truth(payload))
@@ -408,12 +409,31 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
                 except (codec.CodecError, KeyExprError) as exc:
                     counts["rejected"] += 1
                     log.warning("rejected %s payload: %s", kind, exc)
-            for item in mailbox.drain():  # what arrived while finishing
-                if item[0] == "pose":
-                    try:
-                        recorder.pose(codec.decode_pose(item[1]))
-                    except codec.CodecError:
-                        counts["rejected"] += 1
+
+            # On shutdown, wait (bounded) for the fixes in flight and for the robots to leave:
+            # their last words (rejection counts) come just before they do.
+            while stop_at is None or (time.monotonic() < stop_at and not (recorder.complete() and not robots_alive)):
+                item = mailbox.take(0.2)
+                if item is None:
+                    continue
+                if item[0] == "alive":
+                    (robots_alive.add if item[1] else robots_alive.discard)(item[2])
+                elif item[0] == "signal":
+                    signalled_at = signalled_at or time.monotonic()
+                    # After a finished run, wait briefly for fixes still in flight; else stop now.
+                    stop_at = stop_at or time.monotonic() + (DRAIN_TIMEOUT_S if recorder.finished else 0.0)
+                elif item[0] == "control":
+                    # The launcher's shutdown and the medium's final status come from different
+                    # sessions and may arrive in either order: wait (bounded) for both.
+                    stop_at = stop_at or time.monotonic() + DRAIN_TIMEOUT_S
+                else:
+                    record(item)
+            # A token's end is a declaration, which Zenoh sends ahead of data: a robot's last
+            # words can arrive just after it is seen gone. Take what comes in a short while.
+            settle_until = time.monotonic() + LAST_WORDS_S
+            while (left := settle_until - time.monotonic()) > 0 and (item := mailbox.take(left)) is not None:
+                if item[0] not in ("alive", "signal", "control"):
+                    record(item)
     finally:
         recorder.send_blueprint(None)  # a run that never ticked still opens laid out
         recorder.flush_truth()
@@ -421,8 +441,13 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
         rec.disconnect()
         for viewer in streams.streams[1:]:
             viewer.flush(timeout_sec=0.0)  # start sending what is left; never wait on a viewer
-        # A signal armed the watchdog (STOP_GRACE_S): finalize within it, or not at all.
-        finalize_recording(output, log, SIGNALLED_FINALIZE_S if signalled else FINALIZE_TIMEOUT_S)
+        budget = FINALIZE_TIMEOUT_S
+        if signalled_at is not None:
+            budget = signalled_at + STOP_GRACE_S - WATCHDOG_MARGIN_S - time.monotonic()
+        if budget > 0:
+            finalize_recording(output, log, budget)
+        else:
+            log.warning("stopped by a signal: %s left without its footer; `rerun rrd optimize` adds it", output)
     log.info("wrote %s (%d fixes)", output, sum(recorder.scorer.counts.values()))
     if viewer_urls:
         arm_watchdog(VIEWER_GRACE_S, code=EXIT_OK)  # the file is final: leave even if a viewer lingers

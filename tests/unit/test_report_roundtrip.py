@@ -5,12 +5,13 @@ from __future__ import annotations
 import json
 import logging
 import math
+import subprocess
 
 import numpy as np
 import pytest
 
 from services import report
-from services.recorder import Recorder, finalize_recording, open_recording, read_session
+from services.recorder import Recorder, finalize_recording, open_recording, read_session, rerun_executable
 from swarm.evaluate import FixRecord, format_table, per_robot_table
 from swarm.messages import Inbox, Source
 
@@ -53,6 +54,25 @@ def recorded(tmp_path):
     rec.disconnect()
     assert finalize_recording(str(path), logging.getLogger("test"))  # footer written, as the recorder does
     return path, fixes
+
+
+def test_a_session_reads_back_before_and_after_it_is_finalized(tmp_path):
+    path = tmp_path / "plain.rrd"
+    rec = open_recording("plain-run", str(path))
+    recorder = Recorder(rec, DT_S)
+    ids, roles = ("A", "B", "C", "r1"), ("beacon-A", "beacon-B", "beacon-C", "agent")
+    for tick in range(0, 40, 10):
+        recorder.truth(tick, ids, roles, np.array([[0, 0, 0, 0], [4, 0, 0, 0], [2, 3.4, 0, 0], [1, 1, 0, tick]], dtype=float))
+    recorder.flush_truth()
+    rec.flush()
+    rec.disconnect()
+    verify = [rerun_executable(), "rrd", "verify", str(path)]
+    assert subprocess.run(verify, capture_output=True).returncode != 0  # no footer yet: a killed recorder's file
+    with pytest.warns(Warning, match="footer"):
+        assert read_session(str(path)).ticks("/world/robots/r1/truth") == [0, 10, 20, 30]  # still valid
+    assert finalize_recording(str(path), logging.getLogger("test"))
+    assert subprocess.run(verify, capture_output=True).returncode == 0
+    assert read_session(str(path)).ticks("/world/robots/r1/truth") == [0, 10, 20, 30]
 
 
 def test_a_file_that_cannot_be_finalized_is_left_as_it_was(tmp_path, caplog):
