@@ -122,7 +122,10 @@ class FixScorer:
         self._truth: dict[int, dict[str, np.ndarray]] = {}
         self._ticks: deque[int] = deque()  # the ticks in _truth, oldest first
         self._pending: list[PoseReport] = []
-        self._known: set[tuple[str, int]] = set()  # (robot, fix index) pending or scored
+        # (robot, fix index) of the fixes seen in the last ``history`` ticks, to score a fix sent
+        # again (after a reconnection) once; in arrival order, so it can be pruned with the truth.
+        self._known: set[tuple[str, int]] = set()
+        self._known_order: deque[tuple[int, tuple[str, int]]] = deque()
         self.records: list[FixRecord] = []
         self.unscorable = 0
 
@@ -132,8 +135,12 @@ class FixScorer:
         self._ticks.append(tick)
         while self._ticks and self._ticks[0] <= tick - self.history:
             self._truth.pop(self._ticks.popleft(), None)
+        while self._known_order and self._known_order[0][0] <= tick - self.history:
+            self._known.discard(self._known_order.popleft()[1])
         waiting, self._pending = self._pending, []
-        return [r for p in waiting for r in self._score_or_wait(p)]
+        expired = [p for p in waiting if p.tick <= tick - self.history]  # their truth is gone for good
+        self.unscorable += len(expired)
+        return [r for p in waiting if p.tick > tick - self.history for r in self._score_or_wait(p)]
 
     def add_pose(self, pose: PoseReport) -> list[FixRecord]:
         """Score a fix now if its truth is in, else keep it until it is; a fix sent again
@@ -142,6 +149,7 @@ class FixScorer:
         if key in self._known:
             return []
         self._known.add(key)
+        self._known_order.append((pose.tick, key))
         return self._score_or_wait(pose)
 
     def _score_or_wait(self, pose: PoseReport) -> list[FixRecord]:

@@ -40,8 +40,19 @@ def test_truth_is_kept_for_a_bounded_number_of_ticks():
     scorer = FixScorer(dt_s=0.01, history=100)
     for tick in range(0, 1000, 10):
         scorer.add_truth(tick, IDS, POSES)
-    assert scorer.add_pose(pose(500, 0)) == []  # its truth is long gone: it waits, unscored
+    assert scorer.add_pose(pose(500, 0)) == []  # its truth is long gone: it waits...
     assert len(scorer.add_pose(pose(950, 1))) == 1
+    scorer.add_truth(1000, IDS, POSES)
+    assert scorer.unscorable == 1 and scorer.scored("r1") == 1  # ...until it is counted unscorable
+
+
+def test_what_a_scorer_remembers_of_fixes_is_bounded_too():
+    scorer = FixScorer(dt_s=0.01, history=100, keep_records=False)
+    for k in range(1000):
+        scorer.add_truth(10 * k, IDS, POSES)
+        scorer.add_pose(pose(10 * k, k))
+    assert scorer.scored("r1") == 1000
+    assert len(scorer._known) <= 11 and len(scorer._truth) <= 10  # the last 100 ticks' worth
 
 
 def test_a_scorer_that_keeps_no_records_still_counts():
