@@ -411,15 +411,13 @@ class Launcher:
                 pass
         # Whoever hosts the router goes last: the others need it to undeclare and finish.
         host = "router" if self.transport == "router" else "medium"
-        order = [
-            [c for c in self.children.values() if c.kind in ("robot", "medium") and c.kind != host],
-            [c for c in self.children.values() if c.kind == "recorder"],
-        ]
+        workers = [c for c in self.children.values() if c.kind in ("robot", "medium") and c.kind != host]
+        recorders = [c for c in self.children.values() if c.kind == "recorder"]
         # With the router or the medium dead the shutdown message may reach nobody: the
         # recorder is told by SIGTERM at once instead of after its (long) grace.
         cut_off = self.infrastructure_failure() is not None
-        self._stop_group(order[0], grace=EXIT_GRACE_S)
-        self._stop_group(order[1], terminate=cut_off, grace=RECORDER_GRACE_S)
+        self._stop_group(workers, grace=EXIT_GRACE_S)
+        self._stop_group(recorders, terminate=cut_off, grace=RECORDER_GRACE_S)
         if self.bus is not None:
             self.poll(0.0)
             self.bus.close()
@@ -631,10 +629,6 @@ class SpawnedProcess:
     def __init__(self, spawner: Spawner, pid: int) -> None:
         self.spawner, self.pid = spawner, pid
 
-    @property
-    def returncode(self) -> int | None:
-        return self.poll()
-
     def poll(self) -> int | None:
         return self.spawner.exit_code(self.pid)
 
@@ -717,7 +711,7 @@ class Spawner:
     def _exit_code(self, pid: int) -> int | None:
         if pid in self._exits:
             return self._exits[pid]
-        if self._gone and not _running(pid):
+        if self._gone and not process_running(pid):
             return -signal.SIGTERM  # orphaned by the spawner's death: its parent-death signal
         return None
 
@@ -757,7 +751,7 @@ class Spawner:
         self.popen.stdout.close()
 
 
-def _running(pid: int) -> bool:
+def process_running(pid: int) -> bool:
     """Whether ``pid`` is a live process (a zombie has ended: only its parent has not reaped it)."""
     try:
         fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()

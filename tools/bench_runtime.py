@@ -75,19 +75,22 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
 
 
-def rss_mib(pid: int, field: str = "VmRSS:") -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+def _kib_field_mib(path: str, field: str) -> float:
+    """A ``Name:  N kB`` line of a /proc file, in MiB (NaN when absent)."""
+    for line in Path(path).read_text().splitlines():
         if line.startswith(field):
             return int(line.split()[1]) / 1024.0
     return float("nan")
 
 
+def rss_mib(pid: int) -> float:
+    """Resident set size: every resident page mapped, shared ones included."""
+    return _kib_field_mib(f"/proc/{pid}/status", "VmRSS:")
+
+
 def pss_mib(pid: int) -> float:
     """Proportional set size: resident pages, each shared page divided among its sharers."""
-    for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
-        if line.startswith("Pss:"):
-            return int(line.split()[1]) / 1024.0
-    return float("nan")
+    return _kib_field_mib(f"/proc/{pid}/smaps_rollup", "Pss:")
 
 
 def measure_runtime(n: int, ticks: int, transport: str, workdir: Path) -> dict:

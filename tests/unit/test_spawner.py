@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from swarm.launcher import Spawner, forks_robots, free_port
+from swarm.launcher import Spawner, forks_robots, free_port, process_running
 
 
 @pytest.fixture
@@ -20,13 +20,6 @@ def spawner(tmp_path):
 
 def parent_of(pid: int) -> int:
     return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
-
-
-def running(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 def wait_for_log(path: Path, text: str, timeout_s: float = 30.0) -> None:
@@ -88,7 +81,7 @@ def test_children_die_with_a_killed_spawner(tmp_path):
         assert spawner.died
     finally:
         spawner.close()
-    assert not running(child.pid)  # gone, or a zombie of whoever adopted it
+    assert not process_running(child.pid)  # gone, or a zombie of whoever adopted it
 
 
 def test_robots_are_forked_only_where_pids_and_files_are_this_machine_s():
