@@ -225,42 +225,45 @@ def receive(
         return Deliveries(empty, empty, np.zeros(0), np.zeros(1, dtype=np.intp))
 
     # Which robot gets which packet (before loss): tuned to its channel, not its own, in range.
-    listening = rx.channel >= 0
-    own = np.arange(n_robots)[:, None] == tx.sender[None, :]
-    centre_distance = pairwise_distances(rx.centre, tx.position)
-    wanted = (rx.channel[:, None] == tx.channel[None, :]) & listening[:, None] & ~own
-    wanted &= centre_distance <= channels.max_range_m
+    # ``hears`` (listening, not the sender) also gates the power a packet adds to a reading.
+    hears = (rx.channel >= 0)[:, None] & (np.arange(n_robots)[:, None] != tx.sender)
+    delta = np.abs(rx.channel[:, None] - tx.channel)
+    wanted = (delta == 0) & hears
+    if channels.max_range_m < np.inf:  # an unlimited range needs no centre distances
+        wanted &= pairwise_distances(rx.centre, tx.position) <= channels.max_range_m
     if channels.loss_probability > 0.0:
         draws = loss.uniform(tx.sender_key[None, :], rx.robot_key[:, None], tick, tx.slot[None, :])
         wanted &= draws >= channels.loss_probability
     robot_idx, packet_idx = np.nonzero(wanted)
 
-    # One entry per (delivered pair, receiver of that pair's robot), pair-major.
+    # One entry per (delivered pair, receiver of that pair's robot), pair-major; a robot's
+    # receiver rows are contiguous, so entry k of a pair is row start[robot] + k.
     rx_count = np.bincount(rx.owner, minlength=n_robots)
-    rx_start = np.concatenate([[0], np.cumsum(rx_count)[:-1]])
+    rx_start = np.cumsum(rx_count) - rx_count
     per_pair = rx_count[robot_idx]
-    offset = np.concatenate([[0], np.cumsum(per_pair)])
+    offset = np.zeros(len(robot_idx) + 1, dtype=np.intp)
+    np.cumsum(per_pair, out=offset[1:])
     entry_pair = np.repeat(np.arange(len(robot_idx)), per_pair)
-    entry_row = rx_start[robot_idx][entry_pair] + np.arange(offset[-1]) - offset[entry_pair]
+    entry_row = np.repeat(rx_start[robot_idx] - offset[:-1], per_pair) + np.arange(offset[-1])
 
-    # Power of every packet at every receiver row, with channel coupling and own packets masked.
-    delta = np.abs(rx.channel[:, None] - tx.channel[None, :])
-    coupling = np.where(delta == 0, 1.0, np.where(delta == 1, channels.adjacent_leak, 0.0))
-    coupling = np.where(listening[:, None] & ~own, coupling, 0.0)
+    # Power of every packet at every receiver row: coupling 1 on channel, adjacent_leak one
+    # channel away, 0 beyond, and 0 where the robot does not hear the packet at all.
+    coupling = np.array([1.0, channels.adjacent_leak, 0.0])[np.minimum(delta, 2)] * hears
     distance = pairwise_distances(rx.position, tx.position)
     power = coupling[rx.owner] * tx.power[None, :] * model.mean_power(np.maximum(distance, MIN_DISTANCE_M))
 
-    # RSSI is the total power in the packet's slot: sum the slot, then read it per entry. The
-    # unbuffered np.add.at accumulates in index order, and each row's contributions are fed in
-    # ascending order, so a slot's float total depends only on the set of its contributions,
-    # never on the order of the rows (float addition is not associative); zeros change nothing.
-    slots, slot_of_tx = np.unique(tx.slot, return_inverse=True)
-    per_slot = np.zeros((len(rx.owner), len(slots)))
+    # RSSI is the total power in the packet's slot: sum the slot, then read it per entry. A
+    # weighted bincount accumulates from 0.0 in index order (as an unbuffered np.add.at would),
+    # and each row's contributions are fed in ascending order, so a slot's float total depends
+    # only on the set of its contributions, never on the order of the rows (float addition is
+    # not associative); zeros change nothing.
+    slot_of_tx, n_slots = _slot_ranks(tx.slot)
     ascending = np.argsort(power, axis=1, kind="stable")
-    rows = np.broadcast_to(np.arange(len(rx.owner))[:, None], power.shape)
-    np.add.at(per_slot, (rows, slot_of_tx[ascending]), np.take_along_axis(power, ascending, axis=1))
+    cell = np.arange(0, len(rx.owner) * n_slots, n_slots)[:, None] + slot_of_tx[ascending]
+    values = np.take_along_axis(power, ascending, axis=1)
+    per_slot = np.bincount(cell.ravel(), values.ravel(), minlength=len(rx.owner) * n_slots)
     entry_packet = packet_idx[entry_pair]
-    total = per_slot[entry_row, slot_of_tx[entry_packet]]
+    total = per_slot[entry_row * n_slots + slot_of_tx[entry_packet]]
 
     if channels.sir_threshold_db is not None and len(robot_idx):
         signal = power[entry_row, entry_packet]
@@ -282,3 +285,16 @@ def receive(
         tx.slot[entry_packet],
     )
     return Deliveries(robot_idx, packet_idx, model.measure(total, normals), offset)
+
+
+def _slot_ranks(slot: np.ndarray) -> tuple[np.ndarray, int]:
+    """Each packet's slot as its rank among the distinct slots on air, and how many there are
+    (``np.unique(slot, return_inverse=True)``, without a sort when the slots are dense)."""
+    top = int(slot.max())
+    if top >= 8 * len(slot) + 64:
+        distinct, rank = np.unique(slot, return_inverse=True)
+        return rank, len(distinct)
+    present = np.zeros(top + 1, dtype=np.intp)
+    present[slot] = 1
+    rank = np.cumsum(present)
+    return rank[slot] - 1, int(rank[-1])

@@ -307,14 +307,16 @@ def test_reordering_the_transmissions_changes_no_reading(tick_data, kind):
 
 
 @settings(max_examples=100)
-@given(busy_ticks())
-def test_an_unrelated_transmitter_or_robot_changes_no_reading(tick_data):
+@given(busy_ticks(), st.sampled_from([7, 2**30]))
+def test_an_unrelated_transmitter_or_robot_changes_no_reading(tick_data, stranger_slot):
+    # A stranger in slot 2**30 makes the slots on air sparse: they are then ranked by a sort,
+    # not by a presence table, and nothing may change either way.
     rows, robots, rules, _, tick = tick_data
     model = WebotsModel(sigma=0.2)
     rules = Channels(adjacent_leak=rules.adjacent_leak, loss_probability=rules.loss_probability)
     base = by_pair(receive(model, rules, transmissions(rows), receivers(robots), tick, RSSI, LOSS))
     # A transmitter on channel 9 (no robot listens within one channel of it) in a slot of its own.
-    extra_tx = rows + [((1.0, 1.0, 0.0), 9, 7, 5.0, -1, "stranger")]
+    extra_tx = rows + [((1.0, 1.0, 0.0), 9, stranger_slot, 5.0, -1, "stranger")]
     # And a robot listening on channel 9, inserted first so every other robot's index shifts.
     extra_rx = [((0.5, -0.5, 0.0, 0.0), enhanced_layout(), 9, "listener")] + robots
     more = by_pair(receive(model, rules, transmissions(extra_tx), receivers(extra_rx), tick, RSSI, LOSS), rx_ids=[None] + list(range(len(robots))))
