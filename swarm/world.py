@@ -12,6 +12,7 @@ displacement with relative noise ``odometry_sigma`` on distance and turn.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 import numpy as np
@@ -49,7 +50,8 @@ class World:
         # Receiver rows are fixed; their positions change only when a robot moves.
         self._rx_owner = np.concatenate([np.full(l.size, i) for i, l in enumerate(self.layouts)])
         self._rx_index = np.concatenate([np.arange(l.size) for l in self.layouts])
-        self._rx_start = np.concatenate([[0], np.cumsum([l.size for l in self.layouts])])
+        self._rx_count = [l.size for l in self.layouts]
+        self._rx_start = np.concatenate([[0], np.cumsum(self._rx_count)])
         self._rx_position = np.concatenate([receiver_positions(self.poses[i], l)[0] for i, l in enumerate(self.layouts)])
 
     def remove(self, robot_id: str) -> None:
@@ -90,7 +92,10 @@ class World:
 
         # Split deliveries (sorted by robot) into per-robot inboxes.
         inboxes = {}
-        bounds = np.searchsorted(deliveries.robot, np.arange(len(self.ids) + 1))
+        n_robots = len(self.ids)
+        bounds = np.searchsorted(deliveries.robot, np.arange(n_robots + 1))
+        entry_bounds = deliveries.offset[bounds].tolist()
+        packet_bounds = bounds.tolist()
         odometry = self._move(order, reports)
         lost, self._lost = tuple(self._lost), []
         # Runs of packets from one burst at one robot, for all robots at once: per-burst, not
@@ -99,14 +104,11 @@ class World:
         new_run = np.ones(len(burst_of_pair), dtype=bool)
         new_run[1:] = (deliveries.robot[1:] != deliveries.robot[:-1]) | (burst_of_pair[1:] != burst_of_pair[:-1])
         run_start = np.flatnonzero(new_run)
-        run_count = np.diff(np.append(run_start, len(burst_of_pair))).tolist()
-        run_bounds = np.searchsorted(deliveries.robot[run_start], np.arange(len(self.ids) + 1)).tolist()
+        run_count = np.diff(run_start, append=len(burst_of_pair)).tolist()
+        run_bounds = np.searchsorted(deliveries.robot[run_start], np.arange(n_robots + 1)).tolist()
         run_burst = burst_of_pair[run_start].tolist()
         for i in order:
-            lo, hi = bounds[i], bounds[i + 1]
-            packets = deliveries.packet[lo:hi]
-            m = self.layouts[i].size
-            readings = deliveries.readings[deliveries.offset[lo] : deliveries.offset[hi]].reshape(len(packets), m)
+            readings = deliveries.readings[entry_bounds[i] : entry_bounds[i + 1]]
             r0, r1 = run_bounds[i], run_bounds[i + 1]
             heard = [bursts[b] for b in run_burst[r0:r1]]
             sources = tuple(Source(who, burst.role, n) for (who, burst), n in zip(heard, run_count[r0:r1]))
@@ -116,7 +118,7 @@ class World:
                 tick=tick + 1,
                 channel=int(channel[i]),
                 sources=sources,
-                readings=readings,
+                readings=readings.reshape(packet_bounds[i + 1] - packet_bounds[i], self._rx_count[i]),
                 coordinates=coords,
                 ranges=ranges,
                 odometry=odometry[i],
@@ -167,7 +169,7 @@ class World:
         odometry = {}
         for i in order:
             v, omega = reports[self.ids[i]].command
-            if not (np.isfinite(v) and np.isfinite(omega)):
+            if not (math.isfinite(v) and math.isfinite(omega)):
                 v, omega = 0.0, 0.0
             if v == 0.0 and omega == 0.0:
                 odometry[i] = (0.0, 0.0)
