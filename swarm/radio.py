@@ -291,7 +291,7 @@ def _slot_ranks(slot: np.ndarray) -> tuple[np.ndarray, int]:
     """Each packet's slot as its rank among the distinct slots on air, and how many there are
     (``np.unique(slot, return_inverse=True)``, without a sort when the slots are dense)."""
     top = int(slot.max())
-    if top >= 8 * len(slot) + 64:
+    if top >= 8 * len(slot) + 64 or slot.min() < 0:
         distinct, rank = np.unique(slot, return_inverse=True)
         return rank, len(distinct)
     present = np.zeros(top + 1, dtype=np.intp)

@@ -307,10 +307,10 @@ def test_reordering_the_transmissions_changes_no_reading(tick_data, kind):
 
 
 @settings(max_examples=100)
-@given(busy_ticks(), st.sampled_from([7, 2**30]))
+@given(busy_ticks(), st.sampled_from([7, 2**30, -5]))
 def test_an_unrelated_transmitter_or_robot_changes_no_reading(tick_data, stranger_slot):
-    # A stranger in slot 2**30 makes the slots on air sparse: they are then ranked by a sort,
-    # not by a presence table, and nothing may change either way.
+    # A stranger in slot 2**30 or -5 puts the slots on air out of a presence table's reach:
+    # they are then ranked by a sort, and nothing may change either way.
     rows, robots, rules, _, tick = tick_data
     model = WebotsModel(sigma=0.2)
     rules = Channels(adjacent_leak=rules.adjacent_leak, loss_probability=rules.loss_probability)
