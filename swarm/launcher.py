@@ -653,7 +653,6 @@ class Spawner:
     """Starts ``swarm spawner`` (behind a host's shell prefix) and forks robots through it."""
 
     def __init__(self, prefix: list[str], log_path: Path) -> None:
-        self.log_path = log_path
         env = dict(os.environ, OPENBLAS_NUM_THREADS="1")  # see swarm/spawner.py: fork single-threaded
         with open(log_path, "ab") as log:
             self.popen = subprocess.Popen(

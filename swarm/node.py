@@ -84,9 +84,6 @@ def run_robot(
         outbox = Outbox()
         batch_ends: deque[int] = deque(maxlen=RESEND_BATCHES)  # last ticks of recent batches
         held: dict[int, tuple] = {}  # batches that arrived ahead of a missing one, by first tick
-
-        def resent(last_tick: int) -> bool:
-            return last_tick in batch_ends
         standing: list = [None]  # its last report sent, whose commitment the medium relies on
 
         def on_inbox(_key: str, payload: bytes) -> None:
@@ -108,7 +105,7 @@ def run_robot(
                 held.clear()
                 expected_tick[0] = inboxes[0].tick
             if inboxes[-1].tick < expected_tick[0]:
-                if not resent(inboxes[-1].tick):  # a batch sent again after a reconnection
+                if inboxes[-1].tick not in batch_ends:  # else a batch sent again after a reconnection
                     rejections.reject("stale-tick", f"inbox of tick {inboxes[0].tick} after {expected_tick[0] - 1}")
                 return
             inboxes = [inbox for inbox in inboxes if inbox.tick >= expected_tick[0]]

@@ -44,9 +44,8 @@ def hash_words(*words: int | np.ndarray, state: np.ndarray | None = None) -> np.
 
     ``state`` is the hash of the words before these (``hash_words(a, b, c)`` equals
     ``hash_words(c, state=hash_words(a, b))``), so a constant prefix is hashed once."""
-    arrays = [np.atleast_1d(np.asarray(w, dtype=np.uint64)) for w in words]
-    shape = np.broadcast_shapes(*(a.shape for a in arrays))
-    h = np.zeros(shape, dtype=np.uint64) if state is None else state
+    arrays = [np.asarray(w, dtype=np.uint64) for w in words]
+    h = np.zeros(1, dtype=np.uint64) if state is None else state  # broadcasts to the words' shape
     with np.errstate(over="ignore"):
         for a in arrays:
             h = _mix(h + _GAMMA ^ a)
