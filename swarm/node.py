@@ -44,8 +44,9 @@ def wait_for_medium(mailbox: Mailbox, timeout_s: float) -> str | None:
 
 
 def fetch_spec(bus: Bus, keys: Keys, robot_id: str, timeout_s: float = 5.0):
-    """Ask the medium (which serves specs before it declares its token) for this robot's spec."""
-    for _key, payload in bus.query(keys.spec(robot_id), timeout_s=timeout_s):
+    """Ask the medium (which serves specs before it declares its token) for this robot's spec;
+    across routers its token may be known here before its queryable is, so wait for that too."""
+    for _key, payload in bus.query(keys.spec(robot_id), timeout_s=timeout_s, await_queryable_s=timeout_s):
         return codec.decode_spec(payload)
     return None
 
