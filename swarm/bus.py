@@ -9,7 +9,6 @@ before it exits, or the interpreter never finishes (notes/library-facts.md).
 from __future__ import annotations
 
 import json
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -198,21 +197,13 @@ class Bus:
 
         self._entities.append(self._session.declare_queryable(key, on_query))
 
-    def query(self, key: str, timeout_s: float = 5.0, await_queryable_s: float = 0.0) -> list[tuple[str, bytes]]:
-        """Ask every queryable on ``key``; returns ``(key, payload)`` of the good replies.
-
-        ``await_queryable_s``: first wait up to this long for a queryable on ``key`` to be known
-        to this session (the querier's matching status). Across routers, a process's liveliness
-        token can arrive before its queryable's declaration does, and a query sent in between
-        reaches nobody.
-        """
-        with self._session.declare_querier(key, timeout=timeout_s) as querier:
-            if await_queryable_s > 0 and not querier.matching_status.matching:
-                matched = threading.Event()
-                with querier.declare_matching_listener(lambda status: status.matching and matched.set()):
-                    if not querier.matching_status.matching:  # it may have matched before the listener existed
-                        matched.wait(await_queryable_s)
-            return [(str(reply.ok.key_expr), reply.ok.payload.to_bytes()) for reply in querier.get() if reply.ok is not None]
+    def query(self, key: str, timeout_s: float = 5.0) -> list[tuple[str, bytes]]:
+        """Ask every queryable on ``key``; returns ``(key, payload)`` of the good replies."""
+        replies = []
+        for reply in self._session.get(key, timeout=timeout_s):
+            if reply.ok is not None:
+                replies.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
+        return replies
 
 
 def intersects(a: str, b: str) -> bool:

@@ -23,6 +23,8 @@ from .protocol import make_program
 EXIT_OK, EXIT_NO_SPEC, EXIT_MEDIUM_LOST, EXIT_BUS, EXIT_PROGRAM_FAILED = 0, 4, 5, 6, 7
 #: How long a robot waits for a medium it lost sight of before it stops, seconds.
 MEDIUM_GRACE_S = 10.0
+#: Seconds between spec queries that reached no queryable (see fetch_spec).
+SPEC_RETRY_S = 0.05
 #: Fixes kept to publish again after the medium was briefly out of reach.
 RESEND_POSES = 8
 #: Batches the medium may send again after a reconnection (it keeps as many).
@@ -44,11 +46,19 @@ def wait_for_medium(mailbox: Mailbox, timeout_s: float) -> str | None:
 
 
 def fetch_spec(bus: Bus, keys: Keys, robot_id: str, timeout_s: float = 5.0):
-    """Ask the medium (which serves specs before it declares its token) for this robot's spec;
-    across routers its token may be known here before its queryable is, so wait for that too."""
-    for _key, payload in bus.query(keys.spec(robot_id), timeout_s=timeout_s, await_queryable_s=timeout_s):
-        return codec.decode_spec(payload)
-    return None
+    """Ask the medium (which serves specs before it declares its token) for this robot's spec.
+
+    Across routers its token can reach this robot before its queryable's declaration does; a
+    query sent in between reaches nobody and comes back empty at once, so ask again (every
+    ``SPEC_RETRY_S``) until ``timeout_s``. (A querier's matching status would say when the
+    queryable is known, but the run's access control does not let it through.)"""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        for _key, payload in bus.query(keys.spec(robot_id), timeout_s=max(deadline - time.monotonic(), SPEC_RETRY_S)):
+            return codec.decode_spec(payload)
+        if time.monotonic() + SPEC_RETRY_S >= deadline:
+            return None
+        time.sleep(SPEC_RETRY_S)
 
 
 def run_robot(
