@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .geometry import paired_distances, pairwise_distances
-from .rng import Stream, normal
+from .rng import Stream, hash_words, normal
 
 _LN10 = np.log(10.0)
 
@@ -214,6 +214,43 @@ class Deliveries:
 MIN_DISTANCE_M = 1e-3
 
 
+@dataclass(frozen=True)
+class DeliveryPlan:
+    """Who receives which packet during one tick, and each reading's noise key: the part of
+    :func:`receive` that needs no power computed, made by :func:`plan_deliveries`.
+
+    ``robot``, ``packet`` and ``offset`` are the delivered pairs as in :class:`Deliveries`
+    (before the SIR threshold, which needs the powers). One entry per reading follows, pair
+    after pair: ``entry_pair``, ``entry_row`` (receiver row), ``entry_packet`` and
+    ``entry_slot`` (the packet's slot), and ``noise_state``, the reading's noise key
+    ``(sender, robot, receiver index)`` hashed into the ``rssi`` stream, to continue with
+    ``(tick, slot)``. ``isolated``: no packet can add power to another's reading (no adjacent
+    leak, no two packets in one slot on one channel); otherwise ``coupling`` (robots x packets)
+    holds the power fraction each robot's receivers take of each packet, and ``slot_rank`` and
+    ``n_slots`` the packets' slots ranked among those on air.
+
+    ``reusable``: the plan holds for every tick and every pose with the same listeners (the
+    receivers' ``channel``) and the same packets' senders, channels and slots, because no
+    packet can be lost at random or out of range. A caller that keeps it, as
+    :class:`~swarm.world.World` does, skips planning while those stay the same.
+    """
+
+    robot: np.ndarray  # (D,) int
+    packet: np.ndarray  # (D,) int
+    offset: np.ndarray  # (D + 1,) int
+    per_pair: np.ndarray  # (D,) int: readings of each pair (its robot's receiver count)
+    entry_pair: np.ndarray  # (E,) int
+    entry_row: np.ndarray  # (E,) int
+    entry_packet: np.ndarray  # (E,) int
+    entry_slot: np.ndarray  # (E,) int
+    noise_state: np.ndarray  # (E,) uint64
+    isolated: bool
+    reusable: bool
+    coupling: np.ndarray | None = None  # (N, T) float, when not isolated
+    slot_rank: np.ndarray | None = None  # (T,) int, when not isolated
+    n_slots: int = 0
+
+
 def receive(
     model: RadioModel,
     channels: Channels,
@@ -238,12 +275,25 @@ def receive(
     transmissions excluded. Noise is keyed by the link and the packet, never by array position,
     and each slot total is summed in a canonical (ascending) order, so readings are bit-identical
     whatever the order of the rows and whichever unrelated robots exist.
+
+    This is :func:`read_deliveries` of :func:`plan_deliveries`: a caller that keeps a
+    ``reusable`` plan while its listeners and packets stay the same gets the same readings.
     """
+    plan = plan_deliveries(channels, tx, rx, tick, rssi, loss)
+    return read_deliveries(model, channels, plan, tx, rx, tick)
+
+
+def plan_deliveries(channels: Channels, tx: Transmissions, rx: Receivers, tick: int, rssi: Stream, loss: Stream) -> DeliveryPlan:
+    """Which robot receives which packet at which receivers, and the readings' noise keys
+    (:class:`DeliveryPlan`); ``tick`` and the poses count only if packets can be lost at
+    random or out of range."""
     n_tx = len(tx.channel)
     n_robots = len(rx.channel)
+    reusable = channels.loss_probability == 0.0 and not channels.max_range_m < np.inf
     if n_tx == 0 or n_robots == 0:
         empty = np.zeros(0, dtype=np.intp)
-        return Deliveries(empty, empty, np.zeros(0), np.zeros(1, dtype=np.intp))
+        return DeliveryPlan(empty, empty, np.zeros(1, dtype=np.intp), empty, empty, empty, empty, empty,
+                            np.zeros(0, dtype=np.uint64), True, reusable)
 
     # Which robot gets which packet (before loss): tuned to its channel, not its own, in range.
     # ``hears`` (listening, not the sender) also gates the power a packet adds to a reading.
@@ -267,56 +317,72 @@ def receive(
     entry_pair = np.repeat(np.arange(len(robot_idx)), per_pair)
     entry_row = np.repeat(rx_start[robot_idx] - offset[:-1], per_pair) + np.arange(offset[-1])
     entry_packet = packet_idx[entry_pair]
+    entry_slot = tx.slot[entry_packet]
+
+    # The noise key (sender, robot, receiver index, tick, slot) up to the index: only the tick
+    # changes from one tick to the next.
+    entry_robot = rx.owner[entry_row]
+    if rx.link_state is not None and tx.sender.min() >= 0:  # every sender is one of the robots
+        link = rx.link_state.take(tx.sender[entry_packet] * n_robots + entry_robot)
+        noise_state = hash_words(rx.index[entry_row], state=link)
+    else:
+        noise_state = rssi.state(tx.sender_key[entry_packet], rx.robot_key[entry_robot], rx.index[entry_row])
 
     # With no leak, a slot's total at a receiver holds only the packets on its robot's channel;
     # when no two packets share a slot and a channel that is the delivered packet alone, every
-    # other term of the sum below being an exact 0.0 (zero coupling times a finite power), so
+    # other term of the slot sum being an exact 0.0 (zero coupling times a finite power), so
     # ``total = 0.0 + P = P`` bit for bit. Then only the delivered entries' powers are needed:
     # no receivers x packets power matrix and no per-row sort.
-    isolated = channels.adjacent_leak == 0.0 and _no_shared_slot(tx.slot, tx.channel)
-    if isolated:
+    if channels.adjacent_leak == 0.0 and _no_shared_slot(tx.slot, tx.channel):
+        return DeliveryPlan(robot_idx, packet_idx, offset, per_pair, entry_pair, entry_row, entry_packet, entry_slot,
+                            noise_state, True, reusable)
+    # Coupling 1 on channel, adjacent_leak one channel away, 0 beyond, and 0 where the robot
+    # does not hear the packet at all.
+    coupling = np.array([1.0, channels.adjacent_leak, 0.0])[np.minimum(delta, 2)] * hears
+    slot_rank, n_slots = _slot_ranks(tx.slot)
+    return DeliveryPlan(robot_idx, packet_idx, offset, per_pair, entry_pair, entry_row, entry_packet, entry_slot,
+                        noise_state, False, reusable, coupling, slot_rank, n_slots)
+
+
+def read_deliveries(model: RadioModel, channels: Channels, plan: DeliveryPlan, tx: Transmissions, rx: Receivers, tick: int) -> Deliveries:
+    """The readings of ``plan``'s deliveries at the receivers' and packets' positions of this
+    tick, after the SIR threshold (:func:`receive` gives the equations)."""
+    entry_row, entry_packet, entry_slot, noise_state = plan.entry_row, plan.entry_packet, plan.entry_slot, plan.noise_state
+    robot_idx, packet_idx, offset = plan.robot, plan.packet, plan.offset
+    if plan.isolated:
         # ``take`` gathers rows several times faster than fancy indexing on small arrays.
         distance = paired_distances(rx.position.take(entry_row, axis=0), tx.position.take(entry_packet, axis=0))
         # The power of the general path below with coupling 1.0 (``1.0 * p`` is ``p``).
-        total = tx.power[entry_packet] * model.mean_power(np.maximum(distance, MIN_DISTANCE_M))
+        total = tx.power.take(entry_packet) * model.mean_power(np.maximum(distance, MIN_DISTANCE_M))
     else:
-        # Power of every packet at every receiver row: coupling 1 on channel, adjacent_leak one
-        # channel away, 0 beyond, and 0 where the robot does not hear the packet at all.
-        coupling = np.array([1.0, channels.adjacent_leak, 0.0])[np.minimum(delta, 2)] * hears
         distance = pairwise_distances(rx.position, tx.position)
-        power = coupling[rx.owner] * tx.power[None, :] * model.mean_power(np.maximum(distance, MIN_DISTANCE_M))
+        power = plan.coupling[rx.owner] * tx.power[None, :] * model.mean_power(np.maximum(distance, MIN_DISTANCE_M))
 
         # RSSI is the total power in the packet's slot: sum the slot, then read it per entry. A
         # weighted bincount accumulates from 0.0 in index order (as an unbuffered np.add.at
         # would), and each row's contributions are fed in ascending order, so a slot's float
         # total depends only on the set of its contributions, never on the order of the rows
         # (float addition is not associative); zeros change nothing.
-        slot_of_tx, n_slots = _slot_ranks(tx.slot)
+        n_slots = plan.n_slots
         ascending = np.argsort(power, axis=1, kind="stable")
-        cell = np.arange(0, len(rx.owner) * n_slots, n_slots)[:, None] + slot_of_tx[ascending]
+        cell = np.arange(0, len(rx.owner) * n_slots, n_slots)[:, None] + plan.slot_rank[ascending]
         values = np.take_along_axis(power, ascending, axis=1)
         per_slot = np.bincount(cell.ravel(), values.ravel(), minlength=len(rx.owner) * n_slots)
-        total = per_slot[entry_row * n_slots + slot_of_tx[entry_packet]]
+        total = per_slot[entry_row * n_slots + plan.slot_rank[entry_packet]]
 
     if channels.sir_threshold_db is not None and len(robot_idx):
-        signal = total if isolated else power[entry_row, entry_packet]
-        s = np.bincount(entry_pair, signal, minlength=len(robot_idx))
-        i = np.bincount(entry_pair, total - signal, minlength=len(robot_idx))
+        signal = total if plan.isolated else power[entry_row, entry_packet]
+        s = np.bincount(plan.entry_pair, signal, minlength=len(robot_idx))
+        i = np.bincount(plan.entry_pair, total - signal, minlength=len(robot_idx))
         with np.errstate(divide="ignore", invalid="ignore"):
             sir_db = 10.0 * np.log10(s / i)
         keep = ~(sir_db < channels.sir_threshold_db)  # i == 0 gives +inf (or nan for s == 0)
-        keep_entry = keep[entry_pair]
+        keep_entry = keep[plan.entry_pair]
         robot_idx, packet_idx = robot_idx[keep], packet_idx[keep]
-        entry_row, entry_packet, total = entry_row[keep_entry], entry_packet[keep_entry], total[keep_entry]
-        offset = np.concatenate([[0], np.cumsum(per_pair[keep])])
+        total, entry_slot, noise_state = total[keep_entry], entry_slot[keep_entry], noise_state[keep_entry]
+        offset = np.concatenate([[0], np.cumsum(plan.per_pair[keep])])
 
-    entry_robot = rx.owner[entry_row]
-    if rx.link_state is not None and tx.sender.min() >= 0:  # every sender is one of the robots
-        link = rx.link_state.take(tx.sender[entry_packet] * n_robots + entry_robot)
-        normals = normal(rx.index[entry_row], tick, tx.slot[entry_packet], state=link)
-    else:
-        keys = (tx.sender_key[entry_packet], rx.robot_key[entry_robot])
-        normals = rssi.normal(*keys, rx.index[entry_row], tick, tx.slot[entry_packet])
+    normals = normal(tick, entry_slot, state=noise_state)
     return Deliveries(robot_idx, packet_idx, model.measure(total, normals), offset)
 
 

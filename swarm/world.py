@@ -23,7 +23,7 @@ import numpy as np
 from .config import BEACON_ROLE_NAMES, Scenario, channel_rules, signal_model
 from .geometry import Frame, beacon_frame, receiver_positions
 from .messages import Burst, Inbox, Report, Source
-from .radio import Receivers, Transmissions, receive
+from .radio import DeliveryPlan, Receivers, Transmissions, plan_deliveries, read_deliveries
 from .rng import Stream, name_key
 
 
@@ -64,6 +64,11 @@ class World:
         self._rx_count = [l.size for l in self.layouts]
         self._rx_start = np.concatenate([[0], np.cumsum(self._rx_count)])
         self._rx_position = np.concatenate([receiver_positions(self.poses[i], l)[0] for i, l in enumerate(self.layouts)])
+        # The last tick's delivery plan and what it was planned for (listeners' channels, and
+        # the packets' senders, channels and slots): a reusable plan holds while those stay
+        # the same, as they do for the many ticks a protocol keeps its beacons and listeners.
+        self._plan: DeliveryPlan | None = None
+        self._planned_for: tuple[bytes, ...] = ()
 
     def remove(self, robot_id: str) -> None:
         """Drop a robot that died: it no longer transmits, receives or moves, and every other
@@ -100,7 +105,11 @@ class World:
         channel[order] = tuned
         tx, bursts, burst_of_packet = self._transmissions(order, reports)
         rx = self._receivers(channel)
-        deliveries = receive(self.model, self.rules, tx, rx, tick, self._rssi, self._loss)
+        planned_for = (channel.tobytes(), tx.sender.tobytes(), tx.channel.tobytes(), tx.slot.tobytes())
+        if self._plan is None or not self._plan.reusable or planned_for != self._planned_for:
+            self._plan = plan_deliveries(self.rules, tx, rx, tick, self._rssi, self._loss)
+            self._planned_for = planned_for
+        deliveries = read_deliveries(self.model, self.rules, self._plan, tx, rx, tick)
         odometry = self._move(order, reports)
         lost, self._lost = tuple(self._lost), []
 

@@ -374,6 +374,44 @@ def test_link_states_hashed_once_give_the_same_noise(tick_data):
     assert deliveries_equal(receive(WebotsModel(), rules, tx, rx, tick, RSSI, LOSS), receive(WebotsModel(), rules, tx, linked, tick, RSSI, LOSS))
 
 
+
+@settings(max_examples=200)
+@given(busy_ticks(), busy_ticks(), st.sampled_from(["webots", "log"]), st.booleans())
+def test_a_reusable_plan_read_at_another_tick_and_other_poses_gives_that_ticks_readings(tick_data, later, kind, robots_send):
+    # The plan (who gets which packet, the readings' noise keys) is made once; the same
+    # listeners and packets read at a later tick, moved and at other powers, must give exactly
+    # what a fresh receive gives then. ``later`` only lends new positions, powers and a tick.
+    rows, robots, rules, _, tick = tick_data
+    if robots_send:  # robot senders take the link-state path of the noise keys
+        rows = [(robots[i % len(robots)][0][:3], ch, slot, power, i % len(robots), robots[i % len(robots)][3])
+                for i, (_, ch, slot, power, _, _) in enumerate(rows)]
+    rules = dataclasses.replace(rules, loss_probability=0.0)
+    model = WebotsModel(sigma=0.2) if kind == "webots" else LogDistanceModel()
+    rx = receivers(robots)
+    if robots_send:
+        rx = dataclasses.replace(rx, link_state=RSSI.state(rx.robot_key[:, None], rx.robot_key[None, :]))
+    plan = radio.plan_deliveries(rules, transmissions(rows), rx, tick, RSSI, LOSS)
+    assert plan.reusable
+
+    new_rows, new_robots, _, _, new_tick = later
+    moved = [(new_rows[i % len(new_rows)][0], ch, slot, new_rows[i % len(new_rows)][3], sender, name)
+             for i, (_, ch, slot, _, sender, name) in enumerate(rows)]
+    moved_robots = [(new_robots[j % len(new_robots)][0], layout, ch, name) for j, (_, layout, ch, name) in enumerate(robots)]
+    tx_later = transmissions(moved)
+    rx_later = dataclasses.replace(receivers(moved_robots), link_state=rx.link_state)
+    fresh = receive(model, rules, tx_later, rx_later, new_tick, RSSI, LOSS)
+    assert deliveries_equal(radio.read_deliveries(model, rules, plan, tx_later, rx_later, new_tick), fresh)
+
+
+@pytest.mark.parametrize(("rules", "reusable"), [
+    (Channels(), True), (Channels(adjacent_leak=0.2, sir_threshold_db=3.0), True),
+    (Channels(loss_probability=0.1), False), (Channels(max_range_m=5.0), False),
+])
+def test_a_plan_is_reusable_only_when_no_packet_can_be_lost_at_random_or_out_of_range(rules, reusable):
+    tx = transmissions([((0, 0, 0), 1, 0, 1.0, -1, "beacon")])
+    rx = receivers([((2, 0, 0, 0.3), enhanced_layout(), 1, "robot")])
+    assert radio.plan_deliveries(rules, tx, rx, 0, RSSI, LOSS).reusable is reusable
+
 def test_noise_depends_on_the_tick_and_the_seed():
     a, _ = one_link(tick=0)
     b, _ = one_link(tick=1)

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from unittest import mock
 
 import numpy as np
 import pytest
 
 from swarm.config import load_scenario
 from swarm.messages import Burst, Report
+from swarm.radio import plan_deliveries
 from swarm.world import World
 
 SCENARIO = load_scenario(overrides=["radio.adjacent_leak=0.1"])
@@ -72,3 +75,46 @@ def test_a_runaway_command_cannot_poison_another_robots_readings():
         inboxes = world.step(reports((1e308, 1e308), r2_chatters=True))
         assert np.all(np.isfinite(inboxes["r1"].readings)) and inboxes["r1"].readings.shape == (10, 5)
     assert np.all(np.isfinite(world.poses))
+
+
+@pytest.mark.parametrize("scenario", [load_scenario(), SCENARIO], ids=["isolated", "leaking"])
+def test_a_kept_delivery_plan_gives_the_readings_of_a_fresh_one_and_is_remade_on_any_change(scenario):
+    # World keeps its delivery plan while the listeners' channels and the packets' senders,
+    # channels and slots stay the same. A twin world plans afresh every tick; every inbox of
+    # the two must be identical through channel switches, new packets, motion and a robot
+    # leaving and coming back.
+    def script(tick):
+        out = reports((MOTION.speed_mps, 1.0) if tick in (5, 6, 9) else (0.0, 0.0), r2_chatters=4 <= tick <= 6)
+        out["r1"] = Report("r1", 0, channel=1 if tick < 3 else 2)
+        if tick >= 8:  # back, r2 listens to C
+            out["r2"] = dataclasses.replace(out["r2"], channel=3)
+        return out
+
+    planned = []
+
+    def counted(*args):
+        planned.append(args[3])  # the tick
+        return plan_deliveries(*args)
+
+    def fresh_every_tick(*args):
+        return dataclasses.replace(plan_deliveries(*args), reusable=False)
+
+    kept_world, fresh_world = World(scenario), World(scenario)
+    for tick in range(10):
+        if tick == 7:
+            kept_world.remove("r2"), fresh_world.remove("r2")
+        if tick == 8:
+            kept_world.rejoin("r2"), fresh_world.rejoin("r2")
+        reports_now = {rid: r for rid, r in script(tick).items() if tick != 7 or rid != "r2"}
+        with mock.patch("swarm.world.plan_deliveries", side_effect=counted):
+            kept = kept_world.step(reports_now)
+        with mock.patch("swarm.world.plan_deliveries", side_effect=fresh_every_tick):
+            fresh = fresh_world.step(reports_now)
+        assert kept.keys() == fresh.keys()
+        for rid in kept:
+            a, b = kept[rid], fresh[rid]
+            assert (a.sources, a.odometry, a.lost, a.readings.shape) == (b.sources, b.odometry, b.lost, b.readings.shape), (tick, rid)
+            assert a.readings.tobytes() == b.readings.tobytes(), (tick, rid)
+    # Remade at the start, when r1 switches channel (3), when r2 starts and stops chattering (4,
+    # 7: it also leaves) and comes back to listen (8); kept through r2's motion (5, 6, 9).
+    assert planned == [0, 3, 4, 7, 8]
