@@ -489,9 +489,19 @@ def _check(scenario: Scenario) -> None:
 
     a, b, c = (scenario.robots[beacon_of_role[r]].position for r in "ABC")
     try:
-        beacon_frame(a, b, c)
+        frame = beacon_frame(a, b, c)
     except DegenerateFrameError as exc:
         raise ScenarioError(src, "robots", f"beacons A, B, C are {exc.args[0].split()[0]}: they fix no frame") from None
+    # The frame puts C on +y of A -> B; with A, B, C clockwise seen from above its z axis points
+    # down, a mirror image of every robot's frame (x forward, y left, z up), in which turns and
+    # headings change sign and the receivers' layout cannot be placed. Ranges alone cannot tell a
+    # triangle from its mirror image, so the naming carries it.
+    require(
+        frame.rotation[2, 2] > 0.0,
+        "robots",
+        "beacons A, B, C run clockwise seen from above (or stand in a vertical plane): name them "
+        "counter-clockwise, so that C is on the left of A -> B",
+    )
 
 
 # --- loading, overrides ----------------------------------------------------------------------

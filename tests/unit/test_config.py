@@ -285,6 +285,16 @@ def test_degenerate_beacons(position, word):
     refused(demo(robots__2__position=position), "robots", word, "fix no frame")
 
 
+
+@pytest.mark.parametrize("position", [[2.0, -3.4641016151377544, 0.0], [2.0, 0.0, 3.0]], ids=["clockwise", "vertical"])
+def test_beacons_that_do_not_run_counter_clockwise_seen_from_above_are_refused(position):
+    # Mirrored, the beacons' frame has z down: every turn an agent plans goes the wrong way.
+    refused(demo(robots__2__position=position), "robots", "counter-clockwise", "C is on the left of A -> B")
+
+
+def test_a_counter_clockwise_tilted_triangle_is_accepted():
+    assert parse_scenario(demo(robots__2__position=[2.0, 3.0, 1.0])).robots[2].position == (2.0, 3.0, 1.0)
+
 def test_unknown_layout():
     refused(demo(robots__3__layout="hexagon"), "robots[3].layout", "unknown layout 'hexagon'", "enhanced")
 
