@@ -9,7 +9,8 @@ Agent protocol (the paper's): stand still; for each beacon A, B, C in turn tune 
 channel and average ``K`` packets per receiver; compute a fix; move; repeat ``fixes`` times.
 
 Beacon failover: when an inbox says a beacon left the swarm, every agent runs the same election
-on the same roster at the same tick: the live agent with the smallest id takes the lost role.
+on the same roster at the same tick: the live agent with the smallest id that holds no beacon role
+yet takes the lost role (with none left, every agent says so: ``failover-failed``).
 With the ``surveyed`` localizer it stops, takes the lost beacon's channel and announces its own
 last fix as its global coordinates, so every other agent goes on localizing in the original
 frame. The robot-only (``paper``) setting cannot keep its frame: a new beacon elsewhere would
@@ -109,7 +110,7 @@ class BeaconProgram:
         self._heard: dict[str, tuple[float, float, float]] = {}
         #: Why the survey failed, if it did (the beacon then serves without coordinates).
         self.survey_failure: str | None = None
-        #: Readings it could not use (NaN or infinite).
+        #: Readings it could not use (NaN, infinite or of the wrong shape).
         self.rejected_readings = 0
         per_tick = spec.beacons.packet_rate_hz * spec.dt_s
         self._steady_rate = abs(per_tick - round(per_tick)) < 1e-9
@@ -133,7 +134,7 @@ class BeaconProgram:
         if self.phase == "measure":
             channel = self._measure(inbox)
         if self.phase == "share":
-            channel = self._share(inbox)
+            channel, events = self._share(inbox)
         n = packets_in_tick(self.spec.beacons.packet_rate_hz, self.spec.dt_s, inbox.tick)
         burst = Burst(self.spec.channel, tuple(range(n)), "beacon", self.role, self.coordinates, self.ranges)
         # Serving at a whole number of packets per tick, it does the same thing every tick.
@@ -150,9 +151,13 @@ class BeaconProgram:
             if inbox.channel == self.spec.beacon_channels[role] and role in inbox.coordinates:
                 acc = self._located[role]
                 for block in runs_of(inbox, role):
+                    if block.shape[1] != self.spec.layout.size:
+                        self.rejected_readings += block.size
+                        continue
                     finite = np.isfinite(block)
                     acc.total += np.where(finite, block, 0.0).sum(axis=0)
                     acc.count += finite.sum(axis=0)
+                    self.rejected_readings += int((~finite).sum())
                 acc.coordinates = inbox.coordinates[role]
             pending = [r for r in self.others if self._located[r].count.min() < self.spec.beacons.survey_packets]
             if pending:
@@ -171,7 +176,10 @@ class BeaconProgram:
         role = self.others[self.target]
         if inbox.channel == self.spec.beacon_channels[role]:
             for block in runs_of(inbox, role):
-                values = block[:, self._centre] if block.shape[1] > self._centre else np.zeros(0)
+                if block.shape[1] != self.spec.layout.size:
+                    self.rejected_readings += block.size
+                    continue
+                values = block[:, self._centre]
                 finite = np.isfinite(values)
                 self.rejected_readings += int((~finite).sum())
                 values = values[finite]
@@ -197,18 +205,20 @@ class BeaconProgram:
         missing = [r for r in self.others if r not in self._heard]
         return self.spec.beacon_channels[missing[0]] if missing else RADIO_OFF
 
-    def _share(self, inbox: Inbox) -> int:
+    def _share(self, inbox: Inbox) -> tuple[int, tuple[tuple[str, str], ...]]:
         for role, ranges in inbox.ranges.items():
             if role in self.others:
                 self._heard[role] = tuple(ranges)
         if all(r in self._heard for r in BEACON_ROLES):
+            self.phase = "serve"
             try:
                 self.coordinates = beacon_coordinates(self._heard)[self.role]
             except SurveyError as exc:
+                # It serves without coordinates: agents that need them will wait; say why.
                 self.survey_failure = str(exc)
-            self.phase = "serve"
-            return RADIO_OFF
-        return self._share_channel()
+                return RADIO_OFF, (("survey-failed", f"beacon {self.role} ({self.spec.id}): {exc}; serving without coordinates"),)
+            return RADIO_OFF, ()
+        return self._share_channel(), ()
 
 
 @dataclass
@@ -273,8 +283,9 @@ class AgentProgram:
 
     @property
     def rejected_readings(self) -> int:
-        """Readings it could not use (NaN, infinite or of the wrong shape)."""
-        return self.state.rejected_readings
+        """Readings it could not use (NaN, infinite or of the wrong shape), as an agent and as
+        the beacon it may have become."""
+        return self.state.rejected_readings + (self.successor.rejected_readings if self.successor else 0)
 
     def step(self, inbox: Inbox) -> Step:
         """Consume one tick's readings; decide this tick's channel, motion and transmissions."""
@@ -344,9 +355,13 @@ class AgentProgram:
                 self.state.frame_lost = role
                 events.append(("frame-lost", f"{self.spec.id}: robot-only localization cannot keep the frame without {role}"))
                 continue
-            elected = min(self.live_agents) if self.live_agents else None
+            # An agent that already stands in for a beacon cannot take a second role.
+            candidates = self.live_agents - set(self.live_beacons.values())
+            elected = min(candidates) if candidates else None
             self.live_beacons[role] = elected
-            if elected == self.spec.id and self.successor is None:
+            if elected is None:
+                events.append(("failover-failed", f"{self.spec.id}: no agent is left to take beacon {role}"))
+            elif elected == self.spec.id:
                 events.append(self._take_role(role))
         return tuple(events)
 
@@ -368,7 +383,7 @@ class AgentProgram:
         acc = self.state.accumulators[role]
         for block in runs_of(inbox, role):
             if block.shape[1] != self.layout.size:
-                self.state.rejected_readings += len(block)
+                self.state.rejected_readings += block.size
                 continue
             finite = np.isfinite(block)
             acc.total += np.where(finite, block, 0.0).sum(axis=0)

@@ -7,6 +7,7 @@ import numpy as np
 from swarm.config import load_scenario
 from swarm.messages import RADIO_OFF, Inbox, Source
 from swarm.protocol import AgentProgram, make_program, packets_in_tick, robot_spec
+from swarm.sim import run_batch
 from swarm.world import World
 
 
@@ -78,10 +79,40 @@ def test_bad_readings_are_counted_not_averaged():
 def test_wrongly_shaped_readings_are_rejected():
     agent = AgentProgram(robot_spec(load_scenario(), "r1"))
     agent.step(Inbox(tick=1, channel=1, sources=(Source("A", "A", 1),), readings=np.ones((1, 3))))
-    assert agent.state.rejected_readings == 1 and agent.state.accumulators["A"].count.sum() == 0
+    assert agent.rejected_readings == 3 and agent.state.accumulators["A"].count.sum() == 0
 
 
-def test_static_agents_do_not_move_and_line_agents_move_straight():
+def test_a_beacon_counts_the_readings_it_cannot_use_when_surveying_and_locating_itself():
+    scenario = load_scenario("failover")
+    surveying = make_program(robot_spec(scenario, "A"))  # measures B first, at its centre receiver
+    bad = np.ones((2, 5))
+    bad[0, surveying._centre] = np.nan
+    surveying.step(Inbox(tick=1, channel=2, sources=(Source("B", "B", 2), Source("B", "B", 1)),
+                         readings=np.concatenate([bad, np.ones((1, 5))]).reshape(3, 5)))
+    surveying.step(Inbox(tick=2, channel=2, sources=(Source("B", "B", 1),), readings=np.ones((1, 3))))
+    assert surveying.rejected_readings == 1 + 3
+
+    # An agent elected beacon B locates itself from A and C: its readings count as the agent's.
+    agent = AgentProgram(robot_spec(scenario, "r1"))
+    agent.state.dead_reckoning = np.array([1.0, 1.0, 0.0, 0.3])
+    agent.step(Inbox(tick=5, lost=("B",)))
+    assert agent.successor is not None and agent.successor.phase == "locate"
+    agent.step(Inbox(tick=6, channel=1, sources=(Source("A", "A", 1), Source("A", "A", 1)),
+                     readings=np.array([[np.inf, 1, 1, 1, 1], [1, 1, 1, 1, 1.0]]), coordinates={"A": (0.0, 0.0, 0.0)}))
+    agent.step(Inbox(tick=7, channel=1, sources=(Source("A", "A", 1),), readings=np.ones((1, 2)), coordinates={"A": (0.0, 0.0, 0.0)}))
+    assert agent.rejected_readings == 1 + 2
+
+
+def test_static_agents_do_not_move():
+    scenario = load_scenario(overrides=['agent.motion.mode="static"', "agent.fixes=3"])
+    world, _, log = drive(scenario, 400)
+    assert sum(pose is not None for *_, pose in log) == 6  # both agents made their three fixes
+    assert all(report.command == (0.0, 0.0) for _, _, report, _ in log)
+    for robot in scenario.robots:
+        assert tuple(world.poses[world.index[robot.id], :3]) == robot.position
+
+
+def test_line_agents_move_straight():
     scenario = load_scenario(overrides=['agent.motion.mode="line"', "agent.motion.step_m=0.5", "agent.fixes=3"])
     world, _, _ = drive(scenario, 400)
     start = {r.id: r for r in scenario.robots}
@@ -118,3 +149,27 @@ def test_chatter_commits_to_nothing():
     scenario = load_scenario(overrides=["chatter.enabled=true", "agent.fixes=2"])
     _, _, log = drive(scenario, 100)
     assert all(r.until <= r.tick for _, rid, r, _ in log if rid.startswith("r"))
+
+
+def test_a_second_lost_beacon_goes_to_an_agent_that_holds_no_role_yet():
+    # r1 (smallest id) takes B; when C leaves too, r1 already stands in for B: r2 takes C, and
+    # r3 goes on localizing against A, r1 and r2.
+    scenario = load_scenario("failover", overrides=[
+        "agent.fixes=20", "max_ticks=8000",
+        'faults=[{tick=1500, action="kill", target="B"}, {tick=2500, action="kill", target="C"}]',
+    ])
+    result = run_batch(scenario)
+    changes = [(e["robot"], e["text"]) for e in result.events if e["kind"] == "role-change"]
+    assert changes == [("r1", "r1 became beacon B"), ("r2", "r2 became beacon C")]
+    assert not [e for e in result.events if e["kind"] == "failover-failed"]
+    late = [f for f in result.fixes if f.tick > 2500]
+    assert {f.robot for f in late} == {"r3"} and all(f.reason is None for f in late)
+    assert result.completed
+
+
+def test_an_agent_says_so_when_no_agent_is_left_to_take_a_lost_role():
+    agent = AgentProgram(robot_spec(load_scenario("failover"), "r1"))
+    agent.live_beacons = {"A": "r1", "B": "r2", "C": "r3"}  # every agent already holds a role
+    step = agent.step(Inbox(tick=5, lost=("r2",)))
+    assert ("failover-failed", "r1: no agent is left to take beacon B") in step.events
+    assert agent.successor is None and agent.live_beacons["B"] is None

@@ -8,6 +8,7 @@ import pytest
 from swarm.config import load_scenario
 from swarm.geometry import beacon_frame
 from swarm.protocol import BeaconProgram, make_program, robot_spec
+from swarm.sim import run_batch
 from swarm.survey import SurveyError, beacon_coordinates
 from swarm.world import World
 
@@ -91,3 +92,14 @@ def test_surveyed_localizer_without_survey_is_refused_by_the_config():
 
     with pytest.raises(ScenarioError, match="agent.localizer"):
         load_scenario(overrides=['agent.localizer="surveyed"'])
+
+
+def test_a_survey_that_finds_no_triangle_says_so_in_the_run_log():
+    # C 2 cm off AB: the config accepts the triangle, but 200 packets at 10 % noise give sides that
+    # do not close. Each beacon then serves without coordinates and says why, once.
+    scenario = load_scenario("failover", overrides=["robots.C.position=[2.0, 0.02, 0.0]", "beacons.survey_packets=200", "faults=[]", "max_ticks=600"])
+    result = run_batch(scenario)
+    failed = [e for e in result.events if e["kind"] == "survey-failed"]
+    assert sorted(e["robot"] for e in failed) == ["A", "B", "C"]
+    assert all("do not form a triangle" in e["text"] and "serving without coordinates" in e["text"] for e in failed)
+    assert not result.fixes  # surveyed agents cannot fix without the beacons' coordinates
