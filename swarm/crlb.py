@@ -110,7 +110,8 @@ def crlb(
     -------
     Bound
         Covariance over ``(x, y, heading)`` (planar) or ``(x, y, z, heading)``, global frame.
-        Singular information (e.g. z of a coplanar scene with ``planar=False``) raises.
+        Singular information (e.g. z of a coplanar scene with ``planar=False``) raises
+        ``numpy.linalg.LinAlgError``; a receiver on a beacon raises ``ValueError``.
     """
     beacons = np.asarray(beacons, dtype=float).reshape(3, 3)
     pose = np.asarray(pose, dtype=float).reshape(4)
@@ -122,6 +123,9 @@ def crlb(
     rx_world = receiver_positions(pose, layout)[0]  # (m, 3)
     dims = 2 if planar else 3
     d_true = np.linalg.norm(rx_world[:, None, :] - beacons[None, :, :], axis=-1)
+    if not np.all(d_true > 0.0):
+        # A receiver on a beacon reads infinite power: the information would be infinite.
+        raise ValueError("a receiver sits on a beacon: the bound is undefined there")
     info_per_range = _range_information(model, d_true, packets, data).ravel()
 
     if setting == "known-beacons":

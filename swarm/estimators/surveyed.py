@@ -11,7 +11,8 @@ heading. With ranges ``d_hat`` inverted from the mean readings, the weighted lea
 estimate to first order in the noise. It is solved by Gauss-Newton with Levenberg-Marquardt
 damping from a closed-form start; the covariance is the inverse Fisher information
 ``(J^T W J)^-1`` at the solution. A noise-free model (``sigma = 0``: infinite information) is
-solved with the relative weights ``K / d^2`` and gives a zero covariance. Singular information
+solved with the relative weights ``K / d^2`` and gives a zero covariance; its ranges must then be
+fitted exactly (``NOISE_FREE_RESIDUAL``). Singular information
 (a parameter the geometry cannot observe, e.g. all beacons at one point) gives no fix.
 
 The fit must explain the readings: at the right pose each mean reading is Gaussian about the
@@ -54,6 +55,9 @@ STEP_TOLERANCE = 1e-12
 #: before the readings count as inconsistent with the announced coordinates: 6 sigma, about
 #: one correct fix in a billion (the bench's 24,000 fixes at up to 50 % and 6 dB have none).
 FIT_Z = 6.0
+#: Largest residual ``|d_hat - d| / (1 + d_hat)`` a fit of noise-free readings may leave: exact
+#: readings are fitted to rounding, a beacon announced a millimetre off leaves about 1e-4.
+NOISE_FREE_RESIDUAL = 1e-9
 #: Headings around the circle a fit that explains the readings too badly is started again from.
 HEADING_STARTS = 8
 #: Information matrices whose smallest eigenvalue is below this fraction of the largest are
@@ -207,10 +211,21 @@ def estimate(
     if not solved[3]:
         return Fix.failed(METHOD, "not-converged")
     theta, d, jac, _ = solved
-    misfit = None if noise_free else _misfit(measurement, roles, d, counts)
     dof = d_hat.size - theta.size
-    limit = chi2_quantile(dof, FIT_Z)
-    if misfit is not None and not misfit <= limit:
+    if noise_free:
+        # Noise-free readings have no chi-square (zero variance): the ranges must be fitted
+        # exactly, up to the solver's rounding.
+        def misfit_at(d: np.ndarray) -> float:
+            return float(np.max(np.abs(d_hat - d) / (1.0 + d_hat)))
+
+        limit = NOISE_FREE_RESIDUAL
+    else:
+        def misfit_at(d: np.ndarray) -> float:
+            return _misfit(measurement, roles, d, counts)
+
+        limit = chi2_quantile(dof, FIT_Z)
+    misfit = misfit_at(d)
+    if not misfit <= limit:
         # At high noise the start can fall in a wrong basin (the heading far off, the position
         # dragged with it). Start again from the same position with the heading around the
         # circle; the fit that explains the readings best wins.
@@ -220,14 +235,16 @@ def estimate(
             again = solve(start)
             if again is None or not again[3]:
                 continue
-            misfit_again = _misfit(measurement, roles, again[1], counts)
+            misfit_again = misfit_at(again[1])
             if misfit_again < misfit:
                 theta, d, jac, _ = again
                 misfit = misfit_again
 
-    if misfit is not None and not misfit <= limit:
+    if not misfit <= limit:
         # No pose explains the readings with the beacons where they say they are (a wrong
         # announcement, or another radio model): no covariance would tell the truth.
+        if noise_free:
+            return Fix.failed(METHOD, "readings-inconsistent", f"noise-free ranges missed by up to {misfit:.3g} x (1 + range)")
         return Fix.failed(METHOD, "readings-inconsistent", f"chi-square {misfit:.3g} for {dof} degrees of freedom")
     w = range_weights(measurement.model, d, counts)
     flat = jac.reshape(-1, jac.shape[-1])

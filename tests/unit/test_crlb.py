@@ -139,6 +139,9 @@ def test_bad_arguments_raise():
         crlb(*args, data="raw")
     with pytest.raises(np.linalg.LinAlgError):  # z of a coplanar scene carries no information
         crlb(*args, setting="known-beacons", planar=False)
+    for setting in ("robot-only", "known-beacons"):  # the centre on beacon A: was a NaN bound
+        with pytest.raises(ValueError, match="a receiver sits on a beacon"):
+            crlb(TRIANGLE, np.array([*TRIANGLE[0], 0.3]), enhanced_layout(), WebotsModel(), K, setting=setting)
 
 
 # --- the reference figures (tools/bench_accuracy.py --references) ---------------------

@@ -139,6 +139,20 @@ def test_readings_that_fit_no_pose_with_the_announced_coordinates_give_no_fix():
     assert not fix.ok and fix.reason == "readings-inconsistent" and "chi-square" in fix.detail
 
 
+
+@pytest.mark.parametrize("model", [WebotsModel(sigma=0.0), LogDistanceModel(sigma_db=0.0)], ids=["webots", "log-distance"])
+@pytest.mark.parametrize("error_m", [1.0, 1e-3])
+def test_noise_free_readings_that_fit_no_pose_give_no_fix(model, error_m):
+    # With no noise there is no chi-square: C announced 1 m off gave a fix 0.17 m off with a
+    # zero covariance. Noise-free ranges must be fitted exactly.
+    pose = np.array([1.5, 1.0, 0.0, 0.4])
+    exact = surveyed_measurement(enhanced_layout(), pose, TRIANGLE, model)
+    assert_pose(ESTIMATE(exact), pose)
+    lied = dict(exact.observations)
+    lied["C"] = dataclasses.replace(lied["C"], coordinates=TRIANGLE[2] + [error_m, 0.0, 0.0])
+    fix = ESTIMATE(Measurement(exact.layout, model, lied))
+    assert not fix.ok and fix.reason == "readings-inconsistent" and "noise-free ranges missed" in fix.detail
+
 def test_a_start_in_a_wrong_basin_is_started_again_around_the_heading_circle(monkeypatch):
     # One of the bench's fixes at 6 dB (arena, seed 0, chunk 1, trial 12): from the closed-form
     # start the solver settles 0.7 m off with a chi-square of 2550 for 12 degrees of freedom.
