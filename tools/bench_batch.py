@@ -10,6 +10,11 @@ per reception is printed next to the first N's, and the tick's cost is split int
 per tick and a part per reception by a least-squares fit over the Ns (:func:`tick_cost_fit`):
 the fixed part is what a small swarm's few receptions cannot spread.
 
+Inside the same ticks it also times :func:`swarm.radio.read_deliveries` on its own: a tick's
+arithmetic (distances, powers, noise draws, readings over the delivered entries) without any
+of the bookkeeping around it (packets, plans, inboxes). How far that part's cost per reception
+spans over the Ns bounds how flat any tick made of the same numpy calls can be.
+
     python tools/bench_batch.py [--ns 8 64 1024] [--seconds S] [--json PATH]
 """
 
@@ -25,6 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from swarm import world as world_module  # noqa: E402
 from swarm.config import parse_scenario  # noqa: E402
 from swarm.messages import Burst, Report  # noqa: E402
 from swarm.world import World  # noqa: E402
@@ -48,6 +54,20 @@ def scenario_data(n: int, seed: int = 1) -> dict:
     return {"name": f"batch-{n}", "seed": seed, "robots": robots}
 
 
+class _TimedReading:
+    """``read_deliveries`` as World calls it, adding the time spent inside to ``seconds``."""
+
+    def __init__(self, read) -> None:
+        self.read = read
+        self.seconds = 0.0
+
+    def __call__(self, *args):
+        start = time.perf_counter()
+        deliveries = self.read(*args)
+        self.seconds += time.perf_counter() - start
+        return deliveries
+
+
 class Workload:
     """One N's world and reports (agents tuned round-robin to A, B, C), timed window by window.
 
@@ -55,8 +75,9 @@ class Workload:
     after each window, outside the timing, and must not change.
     """
 
-    def __init__(self, n: int) -> None:
+    def __init__(self, n: int, reading: _TimedReading) -> None:
         self.n = n
+        self.reading = reading
         self.world = World(parse_scenario(scenario_data(n)))
         channels = {"A": 1, "B": 2, "C": 3}
         self.reports = {}
@@ -71,16 +92,19 @@ class Workload:
         self.window = max(1, round(WINDOW_S * WARMUP_TICKS / (time.perf_counter() - began)))
         self.per_tick = self._readings(inboxes)
         self.costs: list[float] = []  # seconds per tick, one per window
+        self.reading_costs: list[float] = []  # of which in read_deliveries
 
     @staticmethod
     def _readings(inboxes) -> int:
         return sum(inbox.readings.size for inbox in inboxes.values())
 
     def run_window(self) -> None:
+        self.reading.seconds = 0.0
         start = time.perf_counter()
         for _ in range(self.window):
             inboxes = self.world.step(self.reports)
         self.costs.append((time.perf_counter() - start) / self.window)
+        self.reading_costs.append(self.reading.seconds / self.window)
         if self._readings(inboxes) != self.per_tick:
             raise RuntimeError(f"N={self.n}: a tick delivered {self._readings(inboxes)} readings, the first {self.per_tick}")
 
@@ -89,18 +113,25 @@ class Workload:
         ticks = self.window * len(self.costs)
         return {"n": self.n, "ticks": ticks, "windows": len(self.costs), "receptions": ticks * self.per_tick,
                 "receptions_per_s": self.per_tick / cost, "ns_per_reception": 1e9 * cost / self.per_tick,
-                "ms_per_tick": 1e3 * cost}
+                "ms_per_tick": 1e3 * cost,
+                "reading_ns_per_reception": 1e9 * float(np.median(self.reading_costs)) / self.per_tick}
 
 
 def measure(ns: list[int], seconds: float) -> list[dict]:
     """Receptions per second of World.step at each N, interleaved: one window of
     ``WINDOW_S`` of each N in turn for ``seconds`` per N in all (at least three windows each),
-    each N's cost per tick the median of its windows."""
-    loads = [Workload(n) for n in ns]
-    start = time.perf_counter()
-    while time.perf_counter() - start < seconds * len(ns) or len(loads[0].costs) < 3:
-        for load in loads:
-            load.run_window()
+    each N's cost per tick the median of its windows; and the part of it in
+    ``read_deliveries``, the same way."""
+    reading = _TimedReading(world_module.read_deliveries)
+    world_module.read_deliveries = reading  # World looks it up in its module on every step
+    try:
+        loads = [Workload(n, reading) for n in ns]
+        start = time.perf_counter()
+        while time.perf_counter() - start < seconds * len(ns) or len(loads[0].costs) < 3:
+            for load in loads:
+                load.run_window()
+    finally:
+        world_module.read_deliveries = reading.read
     return [load.row() for load in loads]
 
 
@@ -124,18 +155,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", default=None)
     args = parser.parse_args(argv)
     rows = measure(args.ns, args.seconds)
-    print(f"{'N':>5} {'ticks':>6} {'receptions/s':>13} {'ns/reception':>12} {'ms/tick':>8} {'cost vs N=' + str(args.ns[0]):>12}")
+    print(f"{'N':>5} {'ticks':>6} {'receptions/s':>13} {'ns/reception':>12} {'ms/tick':>8} {'cost vs N=' + str(args.ns[0]):>12}"
+          f" {'of it reading':>13}")
     for row in rows:
         row["cost_ratio"] = row["ns_per_reception"] / rows[0]["ns_per_reception"]
         print(f"{row['n']:>5} {row['ticks']:>6} {row['receptions_per_s']:>13.3g} {row['ns_per_reception']:>12.0f} "
-              f"{row['ms_per_tick']:>8.2f} {row['cost_ratio']:>12.2f}")
+              f"{row['ms_per_tick']:>8.2f} {row['cost_ratio']:>12.2f} {row['reading_ns_per_reception']:>13.0f}")
     document = {"rows": rows}
     if len({r["receptions"] / r["ticks"] for r in rows}) > 1:
         fixed_ms, ns_per_reception = tick_cost_fit(rows)
         costs = [r["ns_per_reception"] for r in rows]
+        reading_costs = [r["reading_ns_per_reception"] for r in rows]
         print(f"tick = {1e3 * fixed_ms:.0f} us fixed + {ns_per_reception:.0f} ns per reception (fit over the Ns); "
-              f"cost per reception spans {max(costs) / min(costs):.2f}x")
-        document.update(fixed_ms_per_tick=fixed_ms, fit_ns_per_reception=ns_per_reception, cost_span=max(costs) / min(costs))
+              f"cost per reception spans {max(costs) / min(costs):.2f}x, "
+              f"read_deliveries' alone {max(reading_costs) / min(reading_costs):.2f}x")
+        document.update(fixed_ms_per_tick=fixed_ms, fit_ns_per_reception=ns_per_reception, cost_span=max(costs) / min(costs),
+                        reading_cost_span=max(reading_costs) / min(reading_costs))
     if args.json:
         Path(args.json).write_text(json.dumps(document, indent=2))
     return 0

@@ -22,6 +22,21 @@ def test_a_tick_counts_every_agents_readings_of_its_beacons_burst():
         assert row["ns_per_reception"] > 0
         assert row["receptions_per_s"] == pytest.approx(1e9 / row["ns_per_reception"])
         assert row["ms_per_tick"] == pytest.approx(row["ns_per_reception"] * (n - 3) * 50 / 1e6)
+        assert 0 < row["reading_ns_per_reception"] < row["ns_per_reception"]  # a part of the tick
+
+
+def test_the_reading_timer_sees_every_tick_and_is_taken_out_again(monkeypatch):
+    ticks = []
+    original = tool.world_module.read_deliveries
+
+    def counted(*args):
+        ticks.append(args[-1])
+        return original(*args)
+
+    monkeypatch.setattr(tool.world_module, "read_deliveries", counted)
+    tool.measure([5], seconds=0.0)
+    assert tool.world_module.read_deliveries is counted
+    assert ticks == list(range(len(ticks))) and len(ticks) >= tool.WARMUP_TICKS + 3
 
 
 def test_the_fit_recovers_a_fixed_and_a_per_reception_cost():
@@ -37,8 +52,8 @@ def test_main_prints_the_table_and_the_fit_and_writes_json(tmp_path, capsys):
     path = tmp_path / "batch.json"
     assert tool.main(["--ns", "4", "8", "--seconds", "0", "--json", str(path)]) == 0
     out = capsys.readouterr().out
-    assert "ns/reception" in out and "fixed +" in out
+    assert "ns/reception" in out and "fixed +" in out and "read_deliveries' alone" in out
     document = json.loads(path.read_text())
     assert [r["n"] for r in document["rows"]] == [4, 8]
     assert document["rows"][0]["cost_ratio"] == 1.0
-    assert document["cost_span"] >= 1.0 and document["fit_ns_per_reception"] != 0
+    assert document["cost_span"] >= 1.0 and document["reading_cost_span"] >= 1.0 and document["fit_ns_per_reception"] != 0
