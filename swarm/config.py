@@ -172,8 +172,8 @@ class RobotConfig:
 class FaultConfig:
     """A scheduled fault: at sim tick ``tick``, ``action`` (``kill``: SIGKILL, ``pause``:
     SIGSTOP, ``resume``: SIGCONT) hits ``target``, a robot id or ``medium``, ``recorder``,
-    ``router``; ``restart`` kills a process and starts it again at once (a router restart is
-    survived when ``reconnect_grace_ms`` covers it); ``cut`` and ``restore`` run the commands a multi-host run's hosts file gives for
+    ``router``; ``restart`` kills the router and starts it again at once (survived when
+    ``reconnect_grace_ms`` covers it; no other process keeps its state across a restart); ``cut`` and ``restore`` run the commands a multi-host run's hosts file gives for
     the host named ``target`` (its ``cut`` / ``restore``). The batch simulator plays robot kills
     and pauses only: the robot leaves the world at that tick (a paused one is only noticed after
     its lease in a real run, and one that resumes is not let back in)."""
@@ -481,6 +481,13 @@ def _check(scenario: Scenario) -> None:
             fault.action in ("cut", "restore") or fault.target in seen_ids or fault.target in SERVICE_NAMES,
             f"faults[{i}].target",
             f"{fault.target!r} is neither a robot of the scenario nor one of {', '.join(SERVICE_NAMES)}",
+        )
+        # State lives on in the router only: a restarted robot would begin its fixes again (the
+        # scoring would drop them as repeats), a medium its ticks, a recorder its file.
+        require(
+            fault.action != "restart" or fault.target == "router",
+            f"faults[{i}].target",
+            f"only the router can be restarted, not {fault.target!r} (kill, pause or resume it instead)",
         )
     require(any(r.role == "agent" for r in scenario.robots), "robots", "no robot has role agent")
 

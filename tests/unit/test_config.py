@@ -515,3 +515,13 @@ def test_arbitrary_override_text_raises_only_scenario_error(items):
         assert_usable(parse_scenario(DEMO, "fuzz.toml", overrides))
     except ScenarioError:
         pass
+
+
+@pytest.mark.parametrize("target", ["r1", "A", "medium", "recorder"])
+def test_only_the_router_can_be_restarted(target):
+    # A restarted robot began its fixes at index 0 again and the scorer dropped them as repeats;
+    # a restarted recorder truncated the .rrd; a restarted medium began at tick 0 and hung the run.
+    refused(demo(), "faults[0].target", "only the router can be restarted", repr(target),
+            overrides=[f'faults=[{{tick = 300, action = "restart", target = "{target}"}}]'])
+    fault = parse_scenario(demo(), "test.toml", ['faults=[{tick = 300, action = "restart", target = "router"}]']).faults[0]
+    assert (fault.action, fault.target) == ("restart", "router")
