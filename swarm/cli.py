@@ -156,15 +156,17 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--hosts links one router per host: it needs --transport router")
     try:
         if args.command == "launch":
-            from .launcher import launch
+            from .launcher import OutputPathError, launch, spawn_viewer
 
             viewer_url = args.connect_viewer
             if args.viewer and viewer_url is None:
-                from .launcher import spawn_viewer
-
                 viewer_url = spawn_viewer()
-            return launch(args.scenario, tuple(args.overrides), args.record, args.summary, args.realtime,
-                          viewer_url, args.transport, args.hosts)
+            try:
+                return launch(args.scenario, tuple(args.overrides), args.record, args.summary, args.realtime,
+                              viewer_url, args.transport, args.hosts)
+            except OutputPathError as exc:
+                print(f"swarm: error: {exc}", file=sys.stderr)
+                return EXIT_USAGE
         if args.command == "batch":
             return _batch(args)
         if args.command == "router":

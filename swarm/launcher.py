@@ -99,6 +99,24 @@ class Progress:
     timing: dict[str, float] = field(default_factory=dict)
 
 
+class OutputPathError(ValueError):
+    """An output file the run could not write: checked before anything starts, so a run's
+    results are never lost to a typo at the end."""
+
+
+def writable_output(path: str | Path, option: str) -> Path:
+    """``path`` resolved, or :class:`OutputPathError` when its directory is missing or not
+    writable, or the path is a directory."""
+    resolved = Path(path).resolve()
+    if resolved.is_dir():
+        raise OutputPathError(f"{option} {path}: is a directory")
+    if not resolved.parent.is_dir():
+        raise OutputPathError(f"{option} {path}: directory {resolved.parent} does not exist")
+    if not os.access(resolved.parent, os.W_OK):
+        raise OutputPathError(f"{option} {path}: directory {resolved.parent} is not writable")
+    return resolved
+
+
 class Launcher:
     """One multi-process run of a scenario. Use :meth:`start`, then :meth:`wait_finished`,
     then :meth:`stop` (always, e.g. in ``finally``); :func:`swarm.testing.launched` does so."""
@@ -130,8 +148,8 @@ class Launcher:
             self.hosts.check_faults(self.scenario, str(hosts))
         elif any(f.action in ("cut", "restore") for f in self.scenario.faults):
             raise ScenarioError(self.scenario.source, "faults", "cut and restore need a multi-host run (--hosts)")
-        self.record = Path(record).resolve()
-        self.summary_path = None if summary is None else Path(summary)
+        self.record = writable_output(record, "--record")
+        self.summary_path = None if summary is None else writable_output(summary, "--summary")
         self.run_id = run_id or secrets.token_hex(4)
         self.keys = Keys(self.run_id)
         self.realtime = realtime
@@ -620,7 +638,8 @@ def launch(
     print(
         f"swarm: {summary_data['state']} after {summary_data['ticks']} ticks "
         f"({summary_data['sim_time_s']:.2f} s sim) in {summary_data['wall_time_s']:.1f} s wall; "
-        f"{len(launcher.children)} processes; recorded {launcher.record}",
+        f"{len(launcher.children)} processes; "
+        + (f"recorded {launcher.record}" if launcher.record.is_file() else f"no recording at {launcher.record}"),
         file=out,
     )
     for crash in launcher.crashed:
