@@ -113,6 +113,8 @@ def run_robot(
                 rejections.reject(exc.reason, str(exc))
                 return
             if resync:  # dropped and let in again: it carries on from here, what it missed is gone
+                if not within_commitment(inboxes, answer):
+                    return
                 held.clear()
                 expected_tick[0] = inboxes[0].tick
             if inboxes[-1].tick < expected_tick[0]:
@@ -133,7 +135,20 @@ def run_robot(
             while expected_tick[0] in held:
                 run_batch_of(*held.pop(expected_tick[0]))
 
+        def within_commitment(inboxes, answer: bool) -> bool:
+            # Ticks it is to run unanswered must lie within its standing commitment: the medium
+            # sends no others, so a batch that claims more is no batch of the medium's.
+            unanswered = inboxes if not answer else inboxes[:-1]
+            promise = standing[0]
+            if unanswered and (promise is None or promise.standing_until < unanswered[-1].tick):
+                committed = "nothing" if promise is None else f"up to tick {promise.standing_until}"
+                rejections.reject("uncommitted-tick", f"batch to run unanswered up to tick {unanswered[-1].tick}; it committed to {committed}")
+                return False
+            return True
+
         def run_batch_of(inboxes, answer: bool) -> None:
+            if not within_commitment(inboxes, answer):
+                return
             expected_tick[0] = inboxes[-1].tick + 1
             batch_ends.append(inboxes[-1].tick)
             for inbox in inboxes:

@@ -47,6 +47,9 @@ def test_bad_input_is_rejected_counted_and_changes_nothing(swarm_launch, bus_to)
         bus.put(keys.rx("r1"), payload)
     for k in range(20):  # far ahead: held for a gap to fill, but no more than the medium resends
         bus.put(keys.rx("r1"), codec.encode_inbox(Inbox(tick=10**6 + 10 * k)))
+    # A "let in again" batch of ticks to run unanswered that r2 never committed to: it froze r2
+    # at tick 10**9 (every later inbox stale) or crashed it (a broken commitment, exit 7).
+    bus.put(keys.rx("r2"), codec.encode_inboxes([Inbox(tick=10**9), Inbox(tick=10**9 + 1)], answer=False, resync=True))
     # For the launcher and the recorder, which every process publishes to: forged identities,
     # extras that would stand in for fields or break the summary, a burst repeating a slot.
     event = {"v": 1, "k": "event", "tick": 3, "kind": "rejections", "robot": "r2", "text": "x"}
@@ -70,6 +73,7 @@ def test_bad_input_is_rejected_counted_and_changes_nothing(swarm_launch, bus_to)
     robot = summary["rejections_by_source"]["r1"]
     assert robot.get("malformed", 0) >= 2 and robot.get("stale-tick", 0) >= 1 and robot.get("field", 0) >= 1, robot
     assert robot.get("future-tick", 0) == 20 - 16, robot
+    assert summary["rejections_by_source"]["r2"].get("uncommitted-tick", 0) >= 1, summary["rejections_by_source"]["r2"]
     for source in ("launcher", "recorder"):
         refused = summary["rejections_by_source"][source]
         assert refused.get("field", 0) >= 2 and refused.get("mismatch", 0) >= 2, (source, refused)
