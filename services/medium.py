@@ -8,7 +8,8 @@ its inboxes are kept and sent in one batch when its answer is due, which is what
 robot processes keep up (a beacon answers once, an agent once per averaging or per segment). Membership comes from
 liveliness tokens: a robot whose token goes (killed, or hung past its lease) is dropped and the
 run goes on. The run ends when every live agent reports done (or at ``max_ticks``); the medium
-then announces ``finished`` and serves until the launcher's shutdown.
+then announces ``finished`` (``incomplete`` at ``max_ticks`` with agents not done) and serves
+until the launcher's shutdown.
 """
 
 from __future__ import annotations
@@ -415,7 +416,8 @@ class Medium:
                 live_agents = self.agents & self.alive_robots
                 detail = "every agent is done" if live_agents else "no agent left"
                 if tick + 1 >= self.scenario.max_ticks and not live_agents <= self.done:
-                    detail = f"max_ticks {self.scenario.max_ticks} reached"
+                    state = "incomplete"
+                    detail = f"max_ticks {self.scenario.max_ticks} reached with {len(live_agents - self.done)} of {len(live_agents)} agents not done"
                 if not live_agents:
                     state = "aborted"  # nobody finished the job (or they were all told to stop)
                 break

@@ -53,7 +53,7 @@ from swarm import codec
 from swarm.bus import BusConfig, open_bus
 from swarm.evaluate import FixRecord, FixScorer
 from swarm.keys import KeyExprError, Keys
-from swarm.messages import RADIO_OFF, Inbox
+from swarm.messages import END_STATES, RADIO_OFF, Inbox
 from swarm.process import STOP_GRACE_S, Mailbox, Rejections, arm_watchdog, die_with_parent, setup_logging, stop_on_signals
 
 APP_ID = "rssi-swarm"
@@ -281,13 +281,13 @@ class Recorder:
 
     def event(self, event: dict) -> None:
         self.at(event["tick"])
-        level = "WARN" if event["kind"] in ("robot-lost", "aborted") else "INFO"
+        level = "WARN" if event["kind"] in ("robot-lost", "incomplete", "aborted") else "INFO"
         self.rec.log("/events", rr.TextLog(f"[{event['kind']}] {event['robot']}: {event['text']}", level=level))
         for kind, count in (event.get("rejections") or {}).items():
             self.rec.log(f"/metrics/rejections/{event['robot']}/{kind}", rr.Scalars(float(count)))
 
     def status(self, status: dict) -> None:
-        if status["state"] in ("finished", "aborted"):
+        if status["state"] in END_STATES:
             self.finished = True
             self.expected = status["fixes"]
 

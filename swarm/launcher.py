@@ -37,6 +37,7 @@ from .evaluate import FixRecord, FixScorer, format_table, per_robot_table
 from .keys import Keys, KeyExprError
 from .process import STOP_GRACE_S, Mailbox, Rejections, die_with_parent
 from .hosts import load_hosts
+from .messages import END_STATES
 from .security import make_tls, read_credentials, write_run_security
 
 #: Grace periods of the shutdown sequence, seconds.
@@ -46,7 +47,7 @@ RECORDER_GRACE_S = 65.0  # > the recorder's own drain and finalize timeouts (it 
 #: Wait at most this long after the end for fixes the medium counted to reach the launcher.
 DRAIN_TIMEOUT_S = 3.0
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INCOMPLETE, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 #: ``router``: a separate router process every process connects to. ``embedded``: the medium's
 #: own session is the router, which saves a hop and a process on every message of a tick.
 TRANSPORTS = ("router", "embedded")
@@ -370,7 +371,7 @@ class Launcher:
 
     @property
     def finished(self) -> bool:
-        return self.progress.state in ("finished", "aborted")
+        return self.progress.state in END_STATES
 
     def infrastructure_failure(self) -> dict | None:
         """The first crashed router, medium or spawner (its robots die with it), which ends any run."""
@@ -460,7 +461,9 @@ class Launcher:
         for spawner in self.spawners.values():
             spawner.close()
         self.poll(0.0)
-        return EXIT_FAILED if (self.crashed or self.progress.state != "finished") else EXIT_OK
+        if self.crashed or self.progress.state not in ("finished", "incomplete"):
+            return EXIT_FAILED
+        return EXIT_INCOMPLETE if self.progress.state == "incomplete" else EXIT_OK
 
     def _stop_group(self, group: list[Child], terminate: bool = False, grace: float = EXIT_GRACE_S) -> None:
         """Let ``group`` exit on the shutdown message (or SIGTERM it at once with ``terminate``),
@@ -636,7 +639,7 @@ def launch(
             signal.signal(s, handler)
     print(format_table(summary_data["per_robot"]), file=out)
     print(
-        f"swarm: {summary_data['state']} after {summary_data['ticks']} ticks "
+        f"swarm: {summary_data['state']}{_why(summary_data)} after {summary_data['ticks']} ticks "
         f"({summary_data['sim_time_s']:.2f} s sim) in {summary_data['wall_time_s']:.1f} s wall; "
         f"{len(launcher.children)} processes; "
         + (f"recorded {launcher.record}" if launcher.record.is_file() else f"no recording at {launcher.record}"),
@@ -649,6 +652,11 @@ def launch(
     if interrupted:
         return EXIT_INTERRUPTED
     return code
+
+
+def _why(summary: dict) -> str:
+    """`` (the medium's detail)`` for a run that did not simply finish."""
+    return f" ({summary['detail']})" if summary["state"] != "finished" and summary.get("detail") else ""
 
 
 # --- robots forked by a spawner (swarm/spawner.py speaks the other end) ------------------------

@@ -73,6 +73,10 @@ class Report:
 #: ``Report.until`` of a report that stands until something changes the swarm.
 FOREVER = 2**62
 
+#: The medium's status once a run has ended: ``finished`` (every live agent made its fixes),
+#: ``incomplete`` (``max_ticks`` came first) or ``aborted`` (stopped, or no agent left).
+END_STATES = ("finished", "incomplete", "aborted")
+
 
 class Source(NamedTuple):
     """A run of consecutive packets in an Inbox from one burst: who sent them, its beacon role

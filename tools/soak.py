@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench_runtime import rss_mib, scenario_toml  # noqa: E402
-from swarm.launcher import Launcher  # noqa: E402
+from swarm.launcher import EXIT_INCOMPLETE, Launcher  # noqa: E402
 
 #: RSS may grow by at most this fraction (plus a MiB of slack) between start and end to count as flat.
 FLAT = 0.05
@@ -57,7 +57,8 @@ def soak(n: int, ticks: int, workdir: Path) -> dict:
              "flat": end[name] <= start[name] * (1 + FLAT) + 1.0} for name in pids]
     return {
         "n": n, "ticks_requested": ticks, "ticks_run": timing.get("ticks"), "wall_s": timing.get("wall_s"),
-        "ticks_per_s": timing.get("ticks_per_s"), "finished": ok and summary["state"] == "finished",
+        # Its agents never finish (fixes = 1000000): the tick budget ends the run, "incomplete".
+        "ticks_per_s": timing.get("ticks_per_s"), "ended": ok, "state": summary["state"],
         "exit_code": code, "fixes_counted": sum(counted.values()), "fixes_scored": sum(scored.values()),
         "rejections": summary["rejections"], "processes": rows,
         "memory_flat": all(r["flat"] for r in rows),
@@ -82,7 +83,8 @@ def main(argv: list[str] | None = None) -> int:
           f"memory {'flat' if result['memory_flat'] else 'GREW'}; {'no tick lost' if result['no_tick_lost'] else 'TICKS LOST'}")
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2))
-    return 0 if result["memory_flat"] and result["no_tick_lost"] and result["finished"] else 1
+    ran_out = result["ended"] and result["state"] == "incomplete" and result["exit_code"] == EXIT_INCOMPLETE
+    return 0 if result["memory_flat"] and result["no_tick_lost"] and ran_out else 1
 
 
 if __name__ == "__main__":

@@ -129,6 +129,18 @@ def test_a_robot_process_subscribes_to_nothing_that_carries_truth(swarm_launch, 
     run.wait_finished(120)
 
 
+
+def test_a_run_cut_short_by_max_ticks_is_incomplete_not_finished(swarm_launch):
+    # 300 ticks hold 2 of the demo's 10 fixes per agent: it used to say finished and exit 0.
+    run = swarm_launch(overrides=["max_ticks=300"])
+    assert run.wait_finished(timeout_s=120)
+    assert run.stop() == 3
+    summary = run.summary
+    assert summary["state"] == "incomplete" and summary["ticks"] == 300
+    assert "max_ticks 300 reached with 2 of 2 agents not done" in summary["detail"]
+    assert all(p["exit_code"] == 0 for p in summary["processes"]), summary["processes"]
+    assert 0 < len(summary["fixes"]) < 20
+
 def test_sigint_stops_everything_within_5_s_and_the_recording_verifies(tmp_path, bus_to):
     record, summary = tmp_path / "s.rrd", tmp_path / "s.json"
     launcher = subprocess.Popen(

@@ -40,7 +40,9 @@ def test_bench_runtime_runs_the_swarm_and_both_null_patterns_side_by_side(tmp_pa
 
 def test_soak_runs_every_tick_and_scores_every_fix(tmp_path):
     result = soak.soak(4, 400, tmp_path)
-    assert result["finished"] and result["exit_code"] == 0
+    # Its agents never finish: the run ends at its tick budget, which the launcher calls
+    # incomplete (exit 3), with every tick run and every fix scored.
+    assert result["ended"] and result["state"] == "incomplete" and result["exit_code"] == 3
     assert result["ticks_run"] == 400 and result["no_tick_lost"]
     assert result["fixes_scored"] == result["fixes_counted"] > 0
     assert {r["process"] for r in result["processes"]} >= {"medium", "recorder", "A", "B", "C", "r0"}
