@@ -359,8 +359,11 @@ def open_viewer_stream(run: str, url: str) -> rr.RecordingStream:
     return rec
 
 
-def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, viewer_urls: list[str] = ()) -> int:
-    """Record run ``run`` into ``output`` (and stream to the Rerun viewers at ``viewer_urls``)."""
+def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, viewer_urls: list[str] = (),
+                 rssi_robot: str | None = None) -> int:
+    """Record run ``run`` into ``output`` (and stream to the Rerun viewers at ``viewer_urls``),
+    with ``rssi_robot``'s inboxes as RSSI (named up front, it is listened to before the run
+    starts; otherwise the first agent of the first truth, from then on)."""
     log = setup_logging("recorder")
     keys = Keys(run)
     mailbox = Mailbox()
@@ -370,7 +373,7 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
     for url in viewer_urls:
         # Connecting blocks (5 s for a viewer that is not there): never on the recording's path.
         threading.Thread(target=lambda u=url: streams.streams.append(open_viewer_stream(run, u)), daemon=True).start()
-    recorder = Recorder(streams if viewer_urls else rec, dt_s)
+    recorder = Recorder(streams if viewer_urls else rec, dt_s, rssi_robot)
     bus = open_bus(bus_config, log)
     if bus is None:
         return EXIT_BUS
@@ -384,11 +387,14 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
             bus.subscribe(keys.event("*"), lambda k, p: post("event", p, k))
             bus.subscribe(keys.status, lambda k, p: post("status", p, k))
             bus.subscribe(keys.control, lambda _k, p: post("control", p))
+            listening_to_rx = None
+            if rssi_robot:  # before its token, which the medium waits for: no inbox is missed
+                listening_to_rx = keys.rx(rssi_robot)
+                bus.subscribe(listening_to_rx, lambda k, p: post("rx", p, k))
             bus.serve(keys.introspect("recorder"), lambda _k: codec.encode_names("introspect", bus.subscriptions))
             bus.declare_token(keys.alive("service", "recorder"))
             log.info("recording to %s", output)
             stop_at = None
-            listening_to_rx = None
             robots_alive: set[str] = set()
             bus.watch_liveliness(keys.alive("robot", "*"), lambda k, up: post("alive", up, k))
             def record(item: tuple) -> None:

@@ -5,7 +5,7 @@
     swarm router --listen ENDPOINT
     swarm medium --run RUN --connect ENDPOINT [--scenario PATH] [--set ...] [--realtime F]
     swarm robot --run RUN --connect ENDPOINT --id ID
-    swarm recorder --run RUN --connect ENDPOINT --output PATH --dt-s DT
+    swarm recorder --run RUN --connect ENDPOINT --output PATH --dt-s DT [--rssi-robot ID]
     swarm report SESSION.rrd [--json PATH] [--png PATH]
 """
 
@@ -141,6 +141,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--output", required=True)
     p.add_argument("--dt-s", type=float, required=True, help="tick length, for the sim_time timeline")
     p.add_argument("--connect-viewer", default=None, metavar="URL", help="a Rerun viewer's gRPC URL")
+    p.add_argument("--rssi-robot", default=None, metavar="ID",
+                   help="the robot whose inboxes it records as RSSI (default: the first agent of the first truth)")
 
     p = sub.add_parser("report", help="summarize a recorded session (.rrd) without re-running it")
     p.add_argument("session", help="the .rrd file a run recorded")
@@ -195,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
             from services.recorder import run_recorder
 
             viewers = _split_connect(args)[1] + ([args.connect_viewer] if args.connect_viewer else [])
-            return run_recorder(args.run, _bus_config(args), args.output, args.dt_s, viewers)
+            return run_recorder(args.run, _bus_config(args), args.output, args.dt_s, viewers, args.rssi_robot)
         if args.command == "report":
             from services.report import ReportError, report
 

@@ -70,3 +70,6 @@ def test_report_of_a_recorded_run_matches_its_summary(swarm_launch, tmp_path):
         values = np.ravel(session.column(path, "Scalars:scalars"))
         assert len(values) > 0 and np.all(np.isfinite(values)) and np.all(values > 0)
         assert all(0 <= t < summary["ticks"] for t in session.ticks(path))
+    # From the very first tick: the recorder listens before the medium starts (it used to
+    # subscribe on the first truth and miss the first fix's readings).
+    assert min(session.ticks(f"/metrics/rssi/{agents[0]}/ch{channels[0]}")) == 0
