@@ -197,6 +197,24 @@ class Launcher:
         self.children[name] = child
         return child
 
+    @staticmethod
+    def _wait_listening(child: Child, endpoint: str, timeout_s: float) -> None:
+        """Return once ``endpoint`` (``tcp/HOST:PORT`` or ``tls/...``) accepts TCP connections;
+        raise RuntimeError, naming ``child``, if it exits first, TimeoutError after ``timeout_s``."""
+        host, port = endpoint.split("/", 1)[1].rsplit(":", 1)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            code = child.process.poll()
+            if code is not None:
+                raise RuntimeError(f"{child.name} exited with code {code} before listening on {endpoint}; log: {child.log_path}")
+            try:
+                socket.create_connection((host, int(port)), timeout=0.5).close()
+                return
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"{child.name} is not listening on {endpoint} after {timeout_s:.0f} s; log: {child.log_path}") from None
+                time.sleep(0.02)  # a process starting up: poll its port, not its log
+
     def _scenario_args(self) -> list[str]:
         args = [] if self.scenario_arg is None else ["--scenario", self.scenario_arg]
         for item in self.overrides:
@@ -271,6 +289,10 @@ class Launcher:
             self._spawn("medium", "medium", medium)
         if announce:
             announce()
+        # The process that listens on the endpoint the launcher joins: one that fails to (a port
+        # taken, a bad TLS or ACL file) is named at once, not after the Bus's connect timeout.
+        listener = "medium" if self.transport == "embedded" else ("router" if not multi else next(iter(routers)))
+        self._wait_listening(self.children[listener], self.endpoint, timeout_s)
         self.bus = Bus(BusConfig(
             connect=(self.endpoint,), connect_timeout_ms=int(timeout_s * 1000),
             user=launcher_creds and launcher_creds.user, password=launcher_creds and launcher_creds.password,

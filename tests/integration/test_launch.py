@@ -3,6 +3,7 @@
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -15,6 +16,7 @@ from swarm import codec
 from swarm.bus import intersects
 from swarm.config import load_scenario
 from swarm.keys import Keys
+from swarm.launcher import Launcher
 from swarm.sim import run_batch
 
 pytestmark = pytest.mark.integration
@@ -140,6 +142,22 @@ def test_a_run_cut_short_by_max_ticks_is_incomplete_not_finished(swarm_launch):
     assert "max_ticks 300 reached with 2 of 2 agents not done" in summary["detail"]
     assert all(p["exit_code"] == 0 for p in summary["processes"]), summary["processes"]
     assert 0 < len(summary["fixes"]) < 20
+
+
+@pytest.mark.parametrize("transport", ["router", "embedded"])
+def test_a_listener_that_cannot_bind_is_named_at_once(tmp_path, monkeypatch, transport):
+    # The port is taken: the router (or the embedded medium) exits, which the launcher used to
+    # find out only from its Bus's 60 s connect timeout.
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))  # bound, not listening: nothing answers a connect there
+        monkeypatch.setattr("swarm.launcher.free_port", lambda: taken.getsockname()[1])
+        launcher = Launcher(None, (), tmp_path / "s.rrd", transport=transport, log_dir=tmp_path / "logs")
+        try:
+            with pytest.raises(RuntimeError, match=f"{'router' if transport == 'router' else 'medium'} exited with code"):
+                launcher.start(timeout_s=60)
+        finally:
+            assert launcher.stop() == 1
+    assert all(c.process.poll() is not None for c in launcher.children.values())
 
 def test_sigint_stops_everything_within_5_s_and_the_recording_verifies(tmp_path, bus_to):
     record, summary = tmp_path / "s.rrd", tmp_path / "s.json"
