@@ -13,7 +13,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from .bus import DEFAULT_ENDPOINT, BusConfig
@@ -90,6 +93,9 @@ def _bus_config(args) -> BusConfig:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="swarm", description="RSSI global localization for robot swarms over Zenoh")
+    parser.add_argument("--exit-with-stdin", action="store_true",
+                        help="stop (as on SIGTERM) when standard input closes: how a launcher reaches a "
+                             "process behind ssh, where its signals stop at the local client")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("launch", help="run a multi-process swarm and record it")
@@ -151,9 +157,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def exit_with_stdin() -> None:
+    """SIGTERM this process once its standard input reaches end of file (a daemon thread)."""
+
+    def watch() -> None:
+        while sys.stdin.buffer.read1(65536):
+            pass
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch, name="exit-with-stdin", daemon=True).start()
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.exit_with_stdin:
+        exit_with_stdin()
     if args.command == "launch" and args.hosts and args.transport == "embedded":
         parser.error("--hosts links one router per host: it needs --transport router")
     try:

@@ -187,10 +187,17 @@ class Launcher:
                 self.spawners[key] = Spawner(list(prefix), self.log_dir / f"spawner-{len(self.spawners)}.log")
             process = self.spawners[key].spawn(name, list(args), log_path)
         else:
+            command = [sys.executable, "-m", "swarm.cli", *args]
+            remote = bool(prefix) and not forks_robots(list(prefix))
+            if remote:
+                # A remote shell (ssh) joins its arguments with spaces for the far side's shell:
+                # one quoted string keeps every argument whole. Signals stop at the local client,
+                # so the far process also ends when its stdin, a pipe this launcher holds, closes.
+                command = [shlex.join([*command[:3], "--exit-with-stdin", *args])]
             with open(log_path, "ab") as log:
                 process = subprocess.Popen(
-                    [*prefix, sys.executable, "-m", "swarm.cli", *args],
-                    stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                    [*prefix, *command],
+                    stdin=subprocess.PIPE if remote else subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
                     preexec_fn=functools.partial(die_with_parent, os.getpid()),
                 )
         child = Child(name, kind, process, log_path, list(args), list(prefix))

@@ -1,10 +1,15 @@
 """Real separate hosts: network namespaces made by the test, joined by a bridge (veth pairs,
-own addresses). Skipped, with the reason, where namespaces cannot be made."""
+own addresses), skipped with the reason where namespaces cannot be made; and a host behind a
+remote shell, with a stand-in for ssh."""
 
 import os
 import secrets
 import shutil
+import signal
+import socket
 import subprocess
+import sys
+import time
 from dataclasses import dataclass
 
 import pytest
@@ -103,3 +108,84 @@ def test_a_cut_link_drops_that_hosts_robots_and_restoring_it_lets_them_rejoin(la
     assert 300 <= lost < rejoined
     r1 = [f for f in run.summary["fixes"] if f["robot"] == "r1"]
     assert any(f["tick"] < lost for f in r1) and any(f["tick"] > rejoined for f in r1)
+
+
+# --- a host behind a remote shell (ssh): a stand-in that behaves like one ----------------------
+
+FAKE_SSH = """#!/bin/sh
+# ssh HOST COMMAND...: the arguments, joined by spaces, run in a shell on the far side, and the
+# client's signals never reach that process (here: a child it waits for, keeping its stdin).
+shift
+exec 3<&0  # a background job's stdin would be /dev/null: hand it the client's on fd 3
+sh -c "$*" <&3 3<&- &
+wait
+"""
+
+
+def remote_hosts_file(tmp_path):
+    ssh = tmp_path / "fake-ssh"
+    ssh.write_text(FAKE_SSH)
+    ssh.chmod(0o755)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    hosts = tmp_path / "hosts.toml"
+    hosts.write_text(f'port = {port}\n[[hosts]]\nname = "far"\nprefix = "{ssh} far"\naddress = "127.0.0.1"\n')
+    return hosts
+
+
+def processes_of_run(run_id: str) -> list[int]:
+    """Pids of live processes whose command line names ``run_id``."""
+    found = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                cmdline = open(f"/proc/{entry}/cmdline", "rb").read()
+            except OSError:
+                continue
+            if run_id.encode() in cmdline:
+                found.append(int(entry))
+    return found
+
+
+def test_a_remote_shell_gets_every_argument_whole(tmp_path):
+    # Spaces and quotes in a --set value were split by the far side's shell: the medium refused
+    # "= 100000, action = kill, ..." as arguments.
+    overrides = ["agent.fixes=2", 'faults=[{tick = 100000, action = "kill", target = "r2"}]']
+    with launched(overrides=overrides, record=tmp_path / "s.rrd", hosts=remote_hosts_file(tmp_path)) as run:
+        assert run.wait_finished(timeout_s=120)
+        assert run.stop() == 0
+    batch = run_batch(load_scenario(overrides=overrides))
+    key = lambda f: (f["tick"], f["robot"])  # noqa: E731
+    assert sorted(run.summary["fixes"], key=key) == sorted((r.to_dict() for r in batch.fixes), key=key)
+
+
+def test_processes_behind_a_remote_shell_end_with_the_launcher(tmp_path):
+    # Killing the launcher killed only the local shell clients: the far processes lived on.
+    launcher = subprocess.Popen(
+        [sys.executable, "-m", "swarm.cli", "launch", "--hosts", str(remote_hosts_file(tmp_path)),
+         "--record", str(tmp_path / "s.rrd"), "--realtime", "1.0", "--set", "agent.fixes=50"],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    )
+    try:
+        first = launcher.stdout.readline()
+        assert first.startswith("swarm: run "), first
+        run_id = first.split()[2]
+        deadline = time.monotonic() + 60
+        while len(processes_of_run(run_id)) < 8:  # router, medium, recorder, 5 robots
+            assert time.monotonic() < deadline, processes_of_run(run_id)
+            time.sleep(0.1)
+        launcher.kill()
+        launcher.wait()
+        deadline = time.monotonic() + 30  # each far process stops as on SIGTERM once its stdin closes
+        while processes_of_run(run_id):
+            if time.monotonic() > deadline:
+                left = processes_of_run(run_id)
+                for pid in left:
+                    os.kill(pid, signal.SIGKILL)
+                pytest.fail(f"left running: {left}")
+            time.sleep(0.1)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+            launcher.wait()
