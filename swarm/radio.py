@@ -250,6 +250,14 @@ class DeliveryPlan:
     slot_rank: np.ndarray | None = None  # (T,) int, when not isolated
     n_slots: int = 0
 
+    def noise(self, first_tick: int, ticks: int = 1) -> np.ndarray:
+        """The readings' standard normal noise draws at ``ticks`` consecutive ticks from
+        ``first_tick``, (ticks, E): row ``k`` is ``rssi.normal(sender, robot, index,
+        first_tick + k, slot)`` per entry. Each draw depends on its own key alone, so a block
+        drawn at once holds the bits of its rows drawn one tick at a time."""
+        tick = np.arange(first_tick, first_tick + ticks)[:, None]
+        return normal(tick, self.entry_slot[None, :], state=self.noise_state[None, :])
+
 
 def receive(
     model: RadioModel,
@@ -344,10 +352,20 @@ def plan_deliveries(channels: Channels, tx: Transmissions, rx: Receivers, tick: 
                         noise_state, False, reusable, coupling, slot_rank, n_slots)
 
 
-def read_deliveries(model: RadioModel, channels: Channels, plan: DeliveryPlan, tx: Transmissions, rx: Receivers, tick: int) -> Deliveries:
+def read_deliveries(
+    model: RadioModel,
+    channels: Channels,
+    plan: DeliveryPlan,
+    tx: Transmissions,
+    rx: Receivers,
+    tick: int,
+    normals: np.ndarray | None = None,
+) -> Deliveries:
     """The readings of ``plan``'s deliveries at the receivers' and packets' positions of this
-    tick, after the SIR threshold (:func:`receive` gives the equations)."""
-    entry_row, entry_packet, entry_slot, noise_state = plan.entry_row, plan.entry_packet, plan.entry_slot, plan.noise_state
+    tick, after the SIR threshold (:func:`receive` gives the equations). ``normals``, the
+    plan's noise draws at ``tick`` (``plan.noise(tick)[0]``), when the caller drew them ahead."""
+    entry_row, entry_packet = plan.entry_row, plan.entry_packet
+    normals = plan.noise(tick)[0] if normals is None else normals
     robot_idx, packet_idx, offset = plan.robot, plan.packet, plan.offset
     if plan.isolated:
         # ``take`` gathers rows several times faster than fancy indexing on small arrays.
@@ -377,12 +395,12 @@ def read_deliveries(model: RadioModel, channels: Channels, plan: DeliveryPlan, t
         with np.errstate(divide="ignore", invalid="ignore"):
             sir_db = 10.0 * np.log10(s / i)
         keep = ~(sir_db < channels.sir_threshold_db)  # i == 0 gives +inf (or nan for s == 0)
-        keep_entry = keep[plan.entry_pair]
-        robot_idx, packet_idx = robot_idx[keep], packet_idx[keep]
-        total, entry_slot, noise_state = total[keep_entry], entry_slot[keep_entry], noise_state[keep_entry]
-        offset = np.concatenate([[0], np.cumsum(plan.per_pair[keep])])
+        if not keep.all():  # else the plan's own pairs: a caller may know them (World does)
+            keep_entry = keep[plan.entry_pair]
+            robot_idx, packet_idx = robot_idx[keep], packet_idx[keep]
+            total, normals = total[keep_entry], normals[keep_entry]
+            offset = np.concatenate([[0], np.cumsum(plan.per_pair[keep])])
 
-    normals = normal(tick, entry_slot, state=noise_state)
     return Deliveries(robot_idx, packet_idx, model.measure(total, normals), offset)
 
 

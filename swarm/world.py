@@ -11,11 +11,20 @@ displacement with relative noise ``odometry_sigma`` on distance and turn. A robo
 faster than its motors: a command beyond the scenario's ``speed_mps`` / ``turn_rate_rps`` is
 clamped to them, and a non-finite one is no motion (both listed in :attr:`World.clamped`), so
 no report can take a pose, and the packets sent from it, to inf or NaN.
+
+A tick is mostly the last one again: beacons serve the same burst, agents listen to one beacon
+for ``K`` packets and say so (``Report.until``). So the world keeps what the reports put on air
+while every one tunes the same channel and sends the same bursts, and with it the delivery plan
+(:func:`~swarm.radio.plan_deliveries`, when no packet can be lost at random or out of range),
+the noise of the ticks every report commits to, drawn in one block, and the inboxes' runs. Only
+the positions, the powers and the readings are computed every tick. Every reading is the same
+bit for bit as when everything is made afresh (tests/unit/test_world.py compares twin worlds).
 """
 
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Mapping
 
 import numpy as np
@@ -25,6 +34,27 @@ from .geometry import Frame, beacon_frame, receiver_positions
 from .messages import Burst, Inbox, Report, Source
 from .radio import DeliveryPlan, Receivers, Transmissions, plan_deliveries, read_deliveries
 from .rng import Stream, name_key
+
+
+#: Ticks of noise a committed swarm's delivery plan draws ahead, in one block, and the most draws
+#: in that block: a tick's few hundred draws cost as many numpy calls as a thousand ticks' worth,
+#: while a block past the caches would cost more per draw than it saves.
+NOISE_TICKS_AHEAD = 64
+NOISE_BLOCK_DRAWS = 2**15
+
+
+class _OnAir:
+    """What the live robots' reports put on air during a tick, but for where the robots stand:
+    ``reports`` (per robot, None for one not stepping), those stepping (``order``) and their
+    channels (``tuned``), the receivers (``rx``: the world's own position arrays, which move in
+    place, with each robot's channel, -1 for none), the packets (``tx``, its positions those of
+    the tick it was made), their bursts and each packet's burst."""
+
+    __slots__ = ("reports", "order", "tuned", "rx", "tx", "bursts", "burst_of_packet")
+
+    def __init__(self, reports, order, tuned, rx, tx, bursts, burst_of_packet) -> None:
+        self.reports, self.order, self.tuned, self.rx = reports, order, tuned, rx
+        self.tx, self.bursts, self.burst_of_packet = tx, bursts, burst_of_packet
 
 
 class World:
@@ -64,11 +94,13 @@ class World:
         self._rx_count = [l.size for l in self.layouts]
         self._rx_start = np.concatenate([[0], np.cumsum(self._rx_count)])
         self._rx_position = np.concatenate([receiver_positions(self.poses[i], l)[0] for i, l in enumerate(self.layouts)])
-        # The last tick's delivery plan and what it was planned for (listeners' channels, and
-        # the packets' senders, channels and slots): a reusable plan holds while those stay
-        # the same, as they do for the many ticks a protocol keeps its beacons and listeners.
+        # What the last tick put on air, its delivery plan, the plan's noise drawn ahead and its
+        # inboxes' runs (module docstring).
+        self._air: _OnAir | None = None
         self._plan: DeliveryPlan | None = None
-        self._planned_for: tuple[bytes, ...] = ()
+        self._planned_for: _OnAir | None = None
+        self._noise: tuple[int, np.ndarray] | None = None  # (first tick, draws per tick and entry)
+        self._runs: list[tuple] | None = None
 
     def remove(self, robot_id: str) -> None:
         """Drop a robot that died: it no longer transmits, receives or moves, and every other
@@ -98,24 +130,74 @@ class World:
         unknown robots are ignored.
         """
         tick = self.tick
-        ids = self.ids
-        order = [i for i, live in enumerate(self.alive.tolist()) if live and ids[i] in reports]
-        tuned = [int(reports[ids[i]].channel) for i in order]
-        channel = np.full(len(ids), -1, dtype=np.int64)
-        channel[order] = tuned
-        tx, bursts, burst_of_packet = self._transmissions(order, reports)
-        rx = self._receivers(channel)
-        planned_for = (channel.tobytes(), tx.sender.tobytes(), tx.channel.tobytes(), tx.slot.tobytes())
-        if self._plan is None or not self._plan.reusable or planned_for != self._planned_for:
-            self._plan = plan_deliveries(self.rules, tx, rx, tick, self._rssi, self._loss)
-            self._planned_for = planned_for
-        deliveries = read_deliveries(self.model, self.rules, self._plan, tx, rx, tick)
-        odometry = self._move(order, reports)
+        air = self._on_air(reports)
+        tx = Transmissions(self.poses[:, :3].take(air.tx.sender, axis=0), air.tx.channel, air.tx.slot, air.tx.power,
+                           air.tx.sender, air.tx.sender_key)
+        rx = air.rx
+        plan = self._plan
+        if plan is None or not plan.reusable or self._planned_for is not air:
+            plan = self._plan = plan_deliveries(self.rules, tx, rx, tick, self._rssi, self._loss)
+            self._planned_for, self._noise, self._runs = air, None, None
+        deliveries = read_deliveries(self.model, self.rules, plan, tx, rx, tick, self._normals(air, tick))
+        odometry = self._move(air.order, reports)
         lost, self._lost = tuple(self._lost), []
 
+        # The runs of each robot's inbox follow from the plan alone unless the SIR threshold
+        # dropped pairs this tick (then the deliveries are arrays of their own).
+        unfiltered = deliveries.robot is plan.robot
+        if unfiltered and self._runs is not None:
+            runs = self._runs
+        else:
+            runs = self._inbox_runs(air, deliveries)
+            self._runs = runs if unfiltered else None
+        inboxes = {}
+        readings = deliveries.readings
+        for rid, tuned_to, sources, start, stop, shape, coordinates, ranges, i in runs:
+            inboxes[rid] = Inbox(tick + 1, tuned_to, sources, readings[start:stop].reshape(shape), dict(coordinates),
+                                 dict(ranges), odometry[i], lost)
+        self.tick = tick + 1
+        return inboxes
+
+    def _on_air(self, reports: Mapping[str, Report]) -> "_OnAir":
+        """What the live robots' reports put on air this tick: the last tick's while every one
+        tunes the same channel and sends the same bursts (a commitment, a beacon serving)."""
+        current = tuple(map(reports.get, self.ids))
+        if not self.alive.all():
+            current = tuple(r if live else None for r, live in zip(current, self.alive.tolist()))
+        air = self._air
+        if air is not None and (all(map(operator.is_, current, air.reports)) or all(
+                a is b or (a is not None and b is not None and a.channel == b.channel and a.bursts == b.bursts)
+                for a, b in zip(current, air.reports))):
+            air.reports = current  # the newest objects: the next tick compares by identity first
+            return air
+        order = [i for i, report in enumerate(current) if report is not None]
+        tuned = [int(current[i].channel) for i in order]
+        channel = np.full(len(self.ids), -1, dtype=np.int64)
+        channel[order] = tuned
+        tx, bursts, burst_of_packet = self._transmissions(order, reports)
+        self._air = air = _OnAir(current, order, tuned, self._receivers(channel), tx, bursts, burst_of_packet)
+        return air
+
+    def _normals(self, air: "_OnAir", tick: int) -> np.ndarray:
+        """The plan's noise draws at ``tick``: drawn ahead, in one block, for as many ticks as
+        every report commits to (up to ``NOISE_TICKS_AHEAD`` and ``NOISE_BLOCK_DRAWS`` draws),
+        since a reusable plan holds that long; one tick's when nothing is committed."""
+        if self._noise is None or not self._noise[0] <= tick < self._noise[0] + len(self._noise[1]):
+            committed = min((r.standing_until for r in air.reports if r is not None), default=tick)
+            entries = max(1, len(self._plan.noise_state))
+            ticks = max(1, min(committed - tick + 1, NOISE_TICKS_AHEAD, NOISE_BLOCK_DRAWS // entries))
+            if not self._plan.reusable:
+                ticks = 1  # remade next tick
+            self._noise = (tick, self._plan.noise(tick, ticks))
+        return self._noise[1][tick - self._noise[0]]
+
+    def _inbox_runs(self, air: "_OnAir", deliveries) -> list[tuple]:
+        """Per listening robot: ``(id, channel, sources, first and end reading, readings shape,
+        coordinates, ranges, robot index)`` of its inbox from ``deliveries``."""
         # Runs of packets from one burst at one robot: pairs come sorted by robot, then packet,
         # and a burst's packets are consecutive, so a run starts where (robot, burst) changes.
         # Found for all robots at once; per-run, not per-packet, work from here on.
+        bursts, burst_of_packet = air.bursts, air.burst_of_packet
         n_pairs = len(deliveries.robot)
         run_key = deliveries.robot * len(bursts) + burst_of_packet[deliveries.packet]
         new_run = np.empty(n_pairs, dtype=bool)
@@ -126,11 +208,11 @@ class World:
         run_burst = burst_of_packet[deliveries.packet[run_start]].tolist()
         run_bounds = [*run_start.tolist(), n_pairs]
 
-        # Split into per-robot inboxes: a robot's pairs, runs and readings are contiguous, in
-        # robot order, and only the robots of ``order`` listen.
-        inboxes = {}
+        # A robot's pairs, runs and readings are contiguous, in robot order, and only the robots
+        # of ``order`` listen.
+        runs = []
         run, entry = 0, 0
-        for i, tuned_to in zip(order, tuned):
+        for i, tuned_to in zip(air.order, air.tuned):
             sources, coordinates, ranges, packets = [], {}, {}, 0
             while run < len(run_robot) and run_robot[run] == i:
                 who, burst = bursts[run_burst[run]]
@@ -143,13 +225,12 @@ class World:
                 packets += count
                 run += 1
             size = packets * self._rx_count[i]
-            readings = deliveries.readings[entry : entry + size].reshape(packets, self._rx_count[i])
+            runs.append((self.ids[i], tuned_to, tuple(sources), entry, entry + size, (packets, self._rx_count[i]),
+                         coordinates, ranges, i))
             entry += size
-            inboxes[ids[i]] = Inbox(tick + 1, tuned_to, tuple(sources), readings, coordinates, ranges, odometry[i], lost)
         # Robots outside ``order`` are tuned to -1 and receive nothing: every run was handed out.
         assert run == len(run_robot) and entry == len(deliveries.readings)
-        self.tick = tick + 1
-        return inboxes
+        return runs
 
     def _transmissions(
         self, order: list[int], reports: Mapping[str, Report]
@@ -195,7 +276,11 @@ class World:
         odometry = {}
         self.clamped = []
         for i in order:
-            v, omega = command = tuple(reports[self.ids[i]].command)
+            command = tuple(reports[self.ids[i]].command)
+            if command == (0.0, 0.0):  # standing still, the common case
+                odometry[i] = (0.0, 0.0)
+                continue
+            v, omega = command
             if not (math.isfinite(v) and math.isfinite(omega)):
                 v, omega = 0.0, 0.0
             elif abs(v) > self._max_speed or abs(omega) > self._max_turn:

@@ -2,8 +2,8 @@
 
 For each N it builds 3 beacons + N - 3 agents spread over a square that grows with N (so the
 swarm's density stays that of the 64-robot arena), runs the world's tick (``World.step``, the
-vectorized core the medium runs) with every agent listening to a beacon channel, and counts the
-readings it computes. The Ns are measured interleaved, a window of ticks of each in turn, and
+vectorized core the medium runs) with the agents listening to the beacons' channels in turn as
+the paper's protocol has them (:class:`Workload`), and counts the readings it computes. The Ns are measured interleaved, a window of ticks of each in turn, and
 each N's cost per tick is its median window's (:func:`measure`): the machine is shared and its
 speed drifts by up to 2x over seconds, which would otherwise land on whichever N ran then. Cost
 per reception is printed next to the first N's, and the tick's cost is split into a part fixed
@@ -32,11 +32,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from swarm import world as world_module  # noqa: E402
 from swarm.config import parse_scenario  # noqa: E402
-from swarm.messages import Burst, Report  # noqa: E402
+from swarm.messages import FOREVER, Burst, Report  # noqa: E402
 from swarm.world import World  # noqa: E402
 
 DEFAULT_NS = (8, 16, 32, 64, 128, 256, 512, 1024)
-WARMUP_TICKS = 20
+#: Ticks an agent listens to one beacon: K = 100 packets at 10 per tick.
+LISTEN_TICKS = 10
+WARMUP_TICKS = 2 * LISTEN_TICKS
 WINDOW_S = 0.01
 
 
@@ -69,10 +71,13 @@ class _TimedReading:
 
 
 class Workload:
-    """One N's world and reports (agents tuned round-robin to A, B, C), timed window by window.
+    """One N's world, driven as the paper's protocol drives it, timed window by window.
 
-    Every tick delivers the same readings (nothing moves, nothing is lost): they are counted
-    after each window, outside the timing, and must not change.
+    Beacons serve a 10-packet burst every tick (a standing commitment); every agent listens to
+    A, B and C in turn for ``LISTEN_TICKS`` ticks each (K = 100 packets), committing to each
+    stretch, and the agents start round-robin, so a third of them hears each beacon. Every
+    tick delivers as many readings (nothing moves, nothing is lost): they are counted after
+    each window, outside the timing, and must not change.
     """
 
     def __init__(self, n: int, reading: _TimedReading) -> None:
@@ -80,29 +85,44 @@ class Workload:
         self.reading = reading
         self.world = World(parse_scenario(scenario_data(n)))
         channels = {"A": 1, "B": 2, "C": 3}
-        self.reports = {}
-        for i, rid in enumerate(self.world.ids):
-            if rid in channels:
-                self.reports[rid] = Report(rid, 0, bursts=(Burst(channels[rid], tuple(range(10)), "beacon", rid),))
-            else:
-                self.reports[rid] = Report(rid, 0, channel=1 + i % 3)
+        self.beacons = {rid: Report(rid, 0, bursts=(Burst(channels[rid], tuple(range(10)), "beacon", rid),), until=FOREVER)
+                        for rid in self.world.ids if rid in channels}
+        self.agents = [(rid, i) for i, rid in enumerate(self.world.ids) if rid not in channels]
+        self._stretch, self._reports = -1, {}
         began = time.perf_counter()
         for _ in range(WARMUP_TICKS):  # first calls pay for caches and lazy imports: not timed
-            inboxes = self.world.step(self.reports)
-        self.window = max(1, round(WINDOW_S * WARMUP_TICKS / (time.perf_counter() - began)))
+            inboxes = self.world.step(self.reports(self.world.tick))
+        # Whole stretches, so every window pays its share of the new plans and noise blocks.
+        stretches = WINDOW_S * WARMUP_TICKS / (time.perf_counter() - began) / LISTEN_TICKS
+        self.window = LISTEN_TICKS * max(1, round(stretches))
         self.per_tick = self._readings(inboxes)
         self.costs: list[float] = []  # seconds per tick, one per window
         self.reading_costs: list[float] = []  # of which in read_deliveries
+
+    def reports(self, tick: int) -> dict[str, Report]:
+        """Every robot's report at ``tick``: the agents' are new at each stretch, as the medium
+        gets them; within one, the same."""
+        stretch = tick // LISTEN_TICKS
+        if stretch != self._stretch:
+            first = stretch * LISTEN_TICKS
+            self._reports = {**self.beacons, **{
+                rid: Report(rid, first, channel=1 + (i + stretch) % 3, until=first + LISTEN_TICKS - 1) for rid, i in self.agents}}
+            self._stretch = stretch
+        return self._reports
 
     @staticmethod
     def _readings(inboxes) -> int:
         return sum(inbox.readings.size for inbox in inboxes.values())
 
     def run_window(self) -> None:
+        # One stretch untimed first: the window measures this N's steady state, not the misses
+        # in caches the previous N's window filled with its own arrays.
+        for _ in range(LISTEN_TICKS):
+            self.world.step(self.reports(self.world.tick))
         self.reading.seconds = 0.0
         start = time.perf_counter()
         for _ in range(self.window):
-            inboxes = self.world.step(self.reports)
+            inboxes = self.world.step(self.reports(self.world.tick))
         self.costs.append((time.perf_counter() - start) / self.window)
         self.reading_costs.append(self.reading.seconds / self.window)
         if self._readings(inboxes) != self.per_tick:

@@ -30,7 +30,7 @@ def test_the_reading_timer_sees_every_tick_and_is_taken_out_again(monkeypatch):
     original = tool.world_module.read_deliveries
 
     def counted(*args):
-        ticks.append(args[-1])
+        ticks.append(args[5])  # model, rules, plan, tx, rx, tick
         return original(*args)
 
     monkeypatch.setattr(tool.world_module, "read_deliveries", counted)

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from swarm.config import load_scenario
-from swarm.messages import Burst, Report
-from swarm.radio import plan_deliveries
+from swarm.messages import FOREVER, Burst, Report
+from swarm.radio import DeliveryPlan, plan_deliveries
 from swarm.world import World
 
 SCENARIO = load_scenario(overrides=["radio.adjacent_leak=0.1"])
@@ -77,20 +77,26 @@ def test_a_runaway_command_cannot_poison_another_robots_readings():
     assert np.all(np.isfinite(world.poses))
 
 
-@pytest.mark.parametrize("scenario", [load_scenario(), SCENARIO], ids=["isolated", "leaking"])
+@pytest.mark.parametrize("scenario", [load_scenario(), SCENARIO, load_scenario(overrides=["radio.sir_threshold_db=3.0"])],
+                         ids=["isolated", "leaking", "sir"])
 def test_a_kept_delivery_plan_gives_the_readings_of_a_fresh_one_and_is_remade_on_any_change(scenario):
-    # World keeps its delivery plan while the listeners' channels and the packets' senders,
-    # channels and slots stay the same. A twin world plans afresh every tick; every inbox of
-    # the two must be identical through channel switches, new packets, motion and a robot
-    # leaving and coming back.
+    # World keeps what the reports put on air, its delivery plan, noise drawn ahead for as long
+    # as every report commits to, and the inboxes' runs. A twin world plans and draws afresh
+    # every tick; every inbox of the two must be identical through channel switches, new
+    # packets (r2's chatter shares B's slot: slot sums, and SIR losses), motion within a
+    # commitment, and a robot leaving and coming back.
     def script(tick):
-        out = reports((MOTION.speed_mps, 1.0) if tick in (5, 6, 9) else (0.0, 0.0), r2_chatters=4 <= tick <= 6)
-        out["r1"] = Report("r1", 0, channel=1 if tick < 3 else 2)
-        if tick >= 8:  # back, r2 listens to C
-            out["r2"] = dataclasses.replace(out["r2"], channel=3)
+        moving = tick in (5, 6) or tick >= 9
+        out = reports((MOTION.speed_mps, 1.0) if moving else (0.0, 0.0), r2_chatters=4 <= tick <= 6)
+        for beacon in "ABC":
+            out[beacon] = dataclasses.replace(out[beacon], tick=tick, until=FOREVER)
+        out["r1"] = Report("r1", tick, channel=1, until=2) if tick < 3 else Report("r1", tick, channel=2, until=19)
+        out["r2"] = dataclasses.replace(out["r2"], tick=tick, until=3 if tick < 4 else tick)
+        if tick >= 8:  # back: r2 listens to C and drives on, committed to the end
+            out["r2"] = dataclasses.replace(out["r2"], channel=3, until=19)
         return out
 
-    planned = []
+    planned, drawn = [], []
 
     def counted(*args):
         planned.append(args[3])  # the tick
@@ -99,22 +105,60 @@ def test_a_kept_delivery_plan_gives_the_readings_of_a_fresh_one_and_is_remade_on
     def fresh_every_tick(*args):
         return dataclasses.replace(plan_deliveries(*args), reusable=False)
 
+    real_noise = DeliveryPlan.noise
+
+    def noise(plan, first_tick, ticks=1):
+        drawn.append((first_tick, ticks))
+        return real_noise(plan, first_tick, ticks)
+
     kept_world, fresh_world = World(scenario), World(scenario)
-    for tick in range(10):
+    for tick in range(20):
         if tick == 7:
             kept_world.remove("r2"), fresh_world.remove("r2")
         if tick == 8:
             kept_world.rejoin("r2"), fresh_world.rejoin("r2")
         reports_now = {rid: r for rid, r in script(tick).items() if tick != 7 or rid != "r2"}
-        with mock.patch("swarm.world.plan_deliveries", side_effect=counted):
+        with mock.patch("swarm.world.plan_deliveries", side_effect=counted), mock.patch.object(DeliveryPlan, "noise", noise):
             kept = kept_world.step(reports_now)
         with mock.patch("swarm.world.plan_deliveries", side_effect=fresh_every_tick):
             fresh = fresh_world.step(reports_now)
         assert kept.keys() == fresh.keys()
         for rid in kept:
             a, b = kept[rid], fresh[rid]
-            assert (a.sources, a.odometry, a.lost, a.readings.shape) == (b.sources, b.odometry, b.lost, b.readings.shape), (tick, rid)
+            assert (a.sources, a.coordinates, a.odometry, a.lost, a.readings.shape) == (
+                b.sources, b.coordinates, b.odometry, b.lost, b.readings.shape), (tick, rid)
             assert a.readings.tobytes() == b.readings.tobytes(), (tick, rid)
+    assert np.array_equal(kept_world.poses, fresh_world.poses)
     # Remade at the start, when r1 switches channel (3), when r2 starts and stops chattering (4,
-    # 7: it also leaves) and comes back to listen (8); kept through r2's motion (5, 6, 9).
+    # 7: it also leaves) and comes back to listen (8); kept through r2's motion (5, 6, 9-19).
     assert planned == [0, 3, 4, 7, 8]
+    # Noise for as long as everyone committed: ticks 0-2 (r1), one tick at a time while r2
+    # commits to nothing, 7-19 once it has left (its return at 8 voids that plan), then 8-19.
+    assert drawn == [(0, 3), (3, 1), (4, 1), (5, 1), (6, 1), (7, 13), (8, 12)]
+
+
+def test_inboxes_follow_sir_losses_that_come_and_go_within_one_plan():
+    # r2 sends the same packet in B's first slot on B's channel every tick, driving to r1 and
+    # back: below the SIR threshold of -3 dB that packet of B's is lost at r1, then heard again,
+    # all under one plan. A tick with losses must not lend its inboxes' runs to another.
+    scenario = load_scenario(overrides=["radio.sir_threshold_db=-3.0"])
+    beacons = {rid: Report(rid, 0, bursts=(Burst(ch, tuple(range(10)), "beacon", rid),), until=FOREVER)
+               for rid, ch in (("A", 1), ("B", 2), ("C", 3))}
+    listening = Report("r1", 0, channel=2, until=FOREVER)
+    kept_world, fresh_world = World(scenario), World(scenario)
+    heard_b = []
+
+    def fresh_every_tick(*args):
+        return dataclasses.replace(plan_deliveries(*args), reusable=False)
+
+    for tick in range(240):
+        v = MOTION.speed_mps if tick < 120 else -MOTION.speed_mps
+        reports_now = {**beacons, "r1": listening, "r2": Report("r2", tick, bursts=(Burst(2, (0,), "chatter"),), command=(v, 0.0))}
+        kept = kept_world.step(reports_now)
+        with mock.patch("swarm.world.plan_deliveries", side_effect=fresh_every_tick):
+            fresh = fresh_world.step(reports_now)
+        for rid in kept:
+            assert (kept[rid].sources, kept[rid].readings.tobytes()) == (fresh[rid].sources, fresh[rid].readings.tobytes()), (tick, rid)
+        heard_b.append(sum(source.count for source in kept["r1"].sources if source.role == "B"))
+    # B's packet in r2's slot: heard, lost on the way in, heard again (its other nine always).
+    assert heard_b[0] == 10 and 9 in heard_b and heard_b[-1] == 10
