@@ -54,7 +54,7 @@ def run_batch(scenario: Scenario) -> BatchResult:
                 raise RuntimeError(f"{rid} broke its commitment of tick {promise.tick} (until {promise.until}) at {tick}")
             if promise is None or promise.standing_until < tick:
                 standing[rid] = step.report
-            reports[rid] = step.report
+            reports[rid] = standing[rid]  # as the medium: in a committed tick, the standing report
             if step.pose is not None:
                 records.append(score(step.pose, truth[world.index[rid]], scenario.dt_s))
             events.extend({"tick": tick, "kind": kind, "robot": rid, "text": text} for kind, text in step.events)

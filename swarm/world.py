@@ -57,6 +57,17 @@ class _OnAir:
         self.tx, self.bursts, self.burst_of_packet = tx, bursts, burst_of_packet
 
 
+def _same_on_air(a: Report | None, b: Report | None) -> bool:
+    """Whether reports ``a`` and ``b`` tune the same channel and put the same packets on air:
+    bursts on the same channels and slots, of the same kind (so power). Roles and what bursts
+    announce change no reading: they are taken from the newer report."""
+    if a is b:
+        return True
+    if a is None or b is None or a.channel != b.channel or len(a.bursts) != len(b.bursts):
+        return False
+    return all(x.channel == y.channel and x.slots == y.slots and x.kind == y.kind for x, y in zip(a.bursts, b.bursts))
+
+
 class World:
     """Ground truth of a scenario's robots, advanced one tick at a time."""
 
@@ -165,10 +176,14 @@ class World:
         if not self.alive.all():
             current = tuple(r if live else None for r, live in zip(current, self.alive.tolist()))
         air = self._air
-        if air is not None and (all(map(operator.is_, current, air.reports)) or all(
-                a is b or (a is not None and b is not None and a.channel == b.channel and a.bursts == b.bursts)
-                for a, b in zip(current, air.reports))):
-            air.reports = current  # the newest objects: the next tick compares by identity first
+        if air is not None and all(map(operator.is_, current, air.reports)):
+            return air
+        if air is not None and all(map(_same_on_air, current, air.reports)):
+            # New reports that put the same packets on air (the batch simulator's, each tick):
+            # the packets and plan hold, but what the bursts announce is taken from these, bit
+            # for bit (0.0 == -0.0), so the inboxes' runs are made again.
+            air.reports, self._runs = current, None
+            air.bursts = [(self.ids[i], burst) for i in air.order for burst in current[i].bursts]
             return air
         order = [i for i, report in enumerate(current) if report is not None]
         tuned = [int(current[i].channel) for i in order]

@@ -33,6 +33,23 @@ def r2_pose(world):
     return world.poses[world.index["r2"]].copy()
 
 
+def step_afresh(world, reports):
+    """``world.step`` with nothing kept from the tick before (what was on air, the plan, the
+    noise drawn ahead, the inboxes' runs): the reference a world that keeps them must match."""
+    world._air = world._plan = world._planned_for = world._noise = world._runs = None
+    return world.step(reports)
+
+
+def assert_same_inboxes(kept, fresh, tick):
+    assert kept.keys() == fresh.keys()
+    for rid in kept:
+        a, b = kept[rid], fresh[rid]
+        # repr tells 0.0 from -0.0 and 0 from 0.0 in what the beacons announced.
+        assert (a.tick, a.channel, a.sources, repr(a.coordinates), repr(a.ranges), a.odometry, a.lost, a.readings.shape) == (
+            b.tick, b.channel, b.sources, repr(b.coordinates), repr(b.ranges), b.odometry, b.lost, b.readings.shape), (tick, rid)
+        assert a.readings.tobytes() == b.readings.tobytes(), (tick, rid)
+
+
 def test_a_command_within_the_limits_moves_the_robot_exactly():
     world = World(SCENARIO)
     before = r2_pose(world)
@@ -81,13 +98,15 @@ def test_a_runaway_command_cannot_poison_another_robots_readings():
                          ids=["isolated", "leaking", "sir"])
 def test_a_kept_delivery_plan_gives_the_readings_of_a_fresh_one_and_is_remade_on_any_change(scenario):
     # World keeps what the reports put on air, its delivery plan, noise drawn ahead for as long
-    # as every report commits to, and the inboxes' runs. A twin world plans and draws afresh
+    # as every report commits to, and the inboxes' runs. A twin world makes everything afresh
     # every tick; every inbox of the two must be identical through channel switches, new
-    # packets (r2's chatter shares B's slot: slot sums, and SIR losses), motion within a
-    # commitment, and a robot leaving and coming back.
+    # packets (r2's chatter shares B's slot: slot sums, and SIR losses), a listener driving
+    # within a commitment, and a robot leaving (its report still sent) and coming back.
     def script(tick):
         moving = tick in (5, 6) or tick >= 9
         out = reports((MOTION.speed_mps, 1.0) if moving else (0.0, 0.0), r2_chatters=4 <= tick <= 6)
+        if tick in (5, 6):  # as many packets, in another slot, then on another channel
+            out["r2"] = dataclasses.replace(out["r2"], bursts=(Burst(2 if tick == 5 else 3, (1,), "chatter"),))
         for beacon in "ABC":
             out[beacon] = dataclasses.replace(out[beacon], tick=tick, until=FOREVER)
         out["r1"] = Report("r1", tick, channel=1, until=2) if tick < 3 else Report("r1", tick, channel=2, until=19)
@@ -102,9 +121,6 @@ def test_a_kept_delivery_plan_gives_the_readings_of_a_fresh_one_and_is_remade_on
         planned.append(args[3])  # the tick
         return plan_deliveries(*args)
 
-    def fresh_every_tick(*args):
-        return dataclasses.replace(plan_deliveries(*args), reusable=False)
-
     real_noise = DeliveryPlan.noise
 
     def noise(plan, first_tick, ticks=1):
@@ -117,21 +133,15 @@ def test_a_kept_delivery_plan_gives_the_readings_of_a_fresh_one_and_is_remade_on
             kept_world.remove("r2"), fresh_world.remove("r2")
         if tick == 8:
             kept_world.rejoin("r2"), fresh_world.rejoin("r2")
-        reports_now = {rid: r for rid, r in script(tick).items() if tick != 7 or rid != "r2"}
+        reports_now = script(tick)  # r2's report of tick 7 too, when it is gone: ignored
         with mock.patch("swarm.world.plan_deliveries", side_effect=counted), mock.patch.object(DeliveryPlan, "noise", noise):
             kept = kept_world.step(reports_now)
-        with mock.patch("swarm.world.plan_deliveries", side_effect=fresh_every_tick):
-            fresh = fresh_world.step(reports_now)
-        assert kept.keys() == fresh.keys()
-        for rid in kept:
-            a, b = kept[rid], fresh[rid]
-            assert (a.sources, a.coordinates, a.odometry, a.lost, a.readings.shape) == (
-                b.sources, b.coordinates, b.odometry, b.lost, b.readings.shape), (tick, rid)
-            assert a.readings.tobytes() == b.readings.tobytes(), (tick, rid)
+        assert_same_inboxes(kept, step_afresh(fresh_world, reports_now), tick)
     assert np.array_equal(kept_world.poses, fresh_world.poses)
-    # Remade at the start, when r1 switches channel (3), when r2 starts and stops chattering (4,
-    # 7: it also leaves) and comes back to listen (8); kept through r2's motion (5, 6, 9-19).
-    assert planned == [0, 3, 4, 7, 8]
+    # Remade at the start, when r1 switches channel (3), when r2's chatter starts, moves and
+    # stops (4, 5, 6, 7: it also leaves) and when it comes back to listen (8); kept through r2's
+    # motion (9-19).
+    assert planned == [0, 3, 4, 5, 6, 7, 8]
     # Noise for as long as everyone committed: ticks 0-2 (r1), one tick at a time while r2
     # commits to nothing, 7-19 once it has left (its return at 8 voids that plan), then 8-19.
     assert drawn == [(0, 3), (3, 1), (4, 1), (5, 1), (6, 1), (7, 13), (8, 12)]
@@ -147,18 +157,39 @@ def test_inboxes_follow_sir_losses_that_come_and_go_within_one_plan():
     listening = Report("r1", 0, channel=2, until=FOREVER)
     kept_world, fresh_world = World(scenario), World(scenario)
     heard_b = []
-
-    def fresh_every_tick(*args):
-        return dataclasses.replace(plan_deliveries(*args), reusable=False)
-
     for tick in range(240):
         v = MOTION.speed_mps if tick < 120 else -MOTION.speed_mps
         reports_now = {**beacons, "r1": listening, "r2": Report("r2", tick, bursts=(Burst(2, (0,), "chatter"),), command=(v, 0.0))}
         kept = kept_world.step(reports_now)
-        with mock.patch("swarm.world.plan_deliveries", side_effect=fresh_every_tick):
-            fresh = fresh_world.step(reports_now)
-        for rid in kept:
-            assert (kept[rid].sources, kept[rid].readings.tobytes()) == (fresh[rid].sources, fresh[rid].readings.tobytes()), (tick, rid)
+        assert_same_inboxes(kept, step_afresh(fresh_world, reports_now), tick)
         heard_b.append(sum(source.count for source in kept["r1"].sources if source.role == "B"))
     # B's packet in r2's slot: heard, lost on the way in, heard again (its other nine always).
     assert heard_b[0] == 10 and 9 in heard_b and heard_b[-1] == 10
+
+
+
+def test_announced_coordinates_reach_the_inboxes_bit_for_bit_and_may_be_arrays():
+    # Reports equal by == (0.0 == -0.0 == 0) put the same packets on air; the inboxes must still
+    # carry exactly what each tick's bursts announce. Announcing an array is no error either.
+    kept_world, fresh_world = World(load_scenario()), World(load_scenario())
+    for tick, announced in enumerate([(0.0, 0.0, 0.0), (-0.0, 0.0, 0.0), (0, 0, 0), np.array([1.0, 2.0, 0.0]), (1.0, 2.0, 0.0)]):
+        reports_now = {rid: Report(rid, tick, bursts=(Burst(ch, tuple(range(10)), "beacon", rid, coordinates=announced),), until=FOREVER)
+                       for rid, ch in (("A", 1), ("B", 2), ("C", 3))}
+        reports_now.update(r1=Report("r1", tick, channel=1, until=FOREVER), r2=Report("r2", tick, channel=2, until=FOREVER))
+        kept = kept_world.step(reports_now)
+        assert repr(kept["r1"].coordinates["A"]) == repr(announced)
+        assert_same_inboxes(kept, step_afresh(fresh_world, reports_now), tick)
+
+
+
+def test_a_burst_of_another_kind_is_sent_at_its_own_power():
+    # Same channel, same slot, every tick a new report: only the kind changes, and with it the
+    # transmit power (chatter at a quarter of a beacon's here).
+    scenario = load_scenario(overrides=["chatter.tx_power=0.25"])
+    kept_world, fresh_world = World(scenario), World(scenario)
+    for tick in range(4):
+        kind = "chatter" if tick % 2 else "beacon"
+        reports_now = {"A": Report("A", tick, bursts=(Burst(1, (0,), kind, "A"),), until=FOREVER),
+                       "r1": Report("r1", tick, channel=1, until=FOREVER)}
+        kept = kept_world.step(reports_now)
+        assert_same_inboxes(kept, step_afresh(fresh_world, reports_now), tick)
