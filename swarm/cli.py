@@ -177,12 +177,15 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--hosts links one router per host: it needs --transport router")
     try:
         if args.command == "launch":
-            from .launcher import OutputPathError, launch, spawn_viewer
+            from .launcher import OutputPathError, launch, spawn_viewer, writable_output
 
-            viewer_url = args.connect_viewer
-            if args.viewer and viewer_url is None:
-                viewer_url = spawn_viewer()
             try:
+                writable_output(args.record, "--record")  # before a viewer opens for nothing
+                if args.summary is not None:
+                    writable_output(args.summary, "--summary")
+                viewer_url = args.connect_viewer
+                if args.viewer and viewer_url is None:
+                    viewer_url = spawn_viewer()
                 return launch(args.scenario, tuple(args.overrides), args.record, args.summary, args.realtime,
                               viewer_url, args.transport, args.hosts)
             except OutputPathError as exc:

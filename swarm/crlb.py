@@ -111,10 +111,13 @@ def crlb(
     Bound
         Covariance over ``(x, y, heading)`` (planar) or ``(x, y, z, heading)``, global frame.
         Singular information (e.g. z of a coplanar scene with ``planar=False``) raises
-        ``numpy.linalg.LinAlgError``; a receiver on a beacon raises ``ValueError``.
+        ``numpy.linalg.LinAlgError``; a receiver on a beacon, or a pose that is not finite,
+        raises ``ValueError``.
     """
     beacons = np.asarray(beacons, dtype=float).reshape(3, 3)
     pose = np.asarray(pose, dtype=float).reshape(4)
+    if not np.all(np.isfinite(pose)):
+        raise ValueError(f"the pose must be finite, got {pose}")
     noise = model.sigma if isinstance(model, WebotsModel) else model.sigma_db
     n_out = 3 if planar else 4
     frame = beacon_frame(*beacons)

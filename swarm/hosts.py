@@ -4,6 +4,8 @@
     [[hosts]]
     name = "core"
     prefix = "ip netns exec lab-1" # how to run a command there ("ssh core.lab", or "" for here)
+    remote = false                 # optional: the prefix hands the command to a remote shell
+                                   # (default: when it starts with ssh)
     address = "10.77.0.1"          # where that host's router listens
     runs = ["medium", "recorder"]  # process names, or "beacons", "agents", "services"
     cut = "ip link set lab-1a down"   # optional: how to cut its link (a [[faults]] "cut"), and
@@ -33,6 +35,7 @@ class HostConfig:
 
     name: str
     prefix: str = ""
+    remote: bool | None = None
     address: str = "127.0.0.1"
     runs: tuple[str, ...] = ()
     cut: str = ""
@@ -41,6 +44,16 @@ class HostConfig:
     @property
     def argv_prefix(self) -> list[str]:
         return shlex.split(self.prefix)
+
+    @property
+    def runs_remotely(self) -> bool:
+        """Whether the prefix hands the command to a remote shell, as ``ssh`` does (it joins
+        its arguments with spaces, and signals reach only the local client): ``remote``, or
+        by default whether the prefix starts with ``ssh``."""
+        if self.remote is not None:
+            return self.remote
+        argv = self.argv_prefix
+        return bool(argv) and Path(argv[0]).name == "ssh"
 
 
 @dataclass(frozen=True)

@@ -115,6 +115,8 @@ def writable_output(path: str | Path, option: str) -> Path:
         raise OutputPathError(f"{option} {path}: directory {resolved.parent} does not exist")
     if not os.access(resolved.parent, os.W_OK):
         raise OutputPathError(f"{option} {path}: directory {resolved.parent} is not writable")
+    if resolved.exists() and not os.access(resolved, os.W_OK):
+        raise OutputPathError(f"{option} {path}: the file is not writable")
     return resolved
 
 
@@ -139,6 +141,8 @@ class Launcher:
             raise ValueError(f"transport must be one of {TRANSPORTS}, not {transport!r}")
         self.transport = transport
         self.hosts = None if hosts is None else load_hosts(hosts)  # raises ScenarioError
+        #: The prefixes that hand a command to a remote shell (HostConfig.runs_remotely).
+        self._remote_prefixes = {tuple(h.argv_prefix) for h in self.hosts.hosts if h.runs_remotely} if self.hosts else set()
         if self.hosts is not None and transport != "router":
             raise ValueError("a multi-host run links one router per host: use transport 'router'")
         self.scenario_arg = None if scenario is None else str(scenario)
@@ -188,7 +192,7 @@ class Launcher:
             process = self.spawners[key].spawn(name, list(args), log_path)
         else:
             command = [sys.executable, "-m", "swarm.cli", *args]
-            remote = bool(prefix) and not forks_robots(list(prefix))
+            remote = tuple(prefix) in self._remote_prefixes
             if remote:
                 # A remote shell (ssh) joins its arguments with spaces for the far side's shell:
                 # one quoted string keeps every argument whole. Signals stop at the local client,
@@ -206,9 +210,15 @@ class Launcher:
 
     @staticmethod
     def _wait_listening(child: Child, endpoint: str, timeout_s: float) -> None:
-        """Return once ``endpoint`` (``tcp/HOST:PORT`` or ``tls/...``) accepts TCP connections;
-        raise RuntimeError, naming ``child``, if it exits first, TimeoutError after ``timeout_s``."""
-        host, port = endpoint.split("/", 1)[1].rsplit(":", 1)
+        """Return once ``endpoint`` (``tcp/HOST:PORT`` or ``tls/...``, ``[v6]`` hosts and
+        ``#``/``?`` metadata allowed) accepts TCP connections; raise RuntimeError, naming
+        ``child``, if it exits first, TimeoutError after ``timeout_s``. An endpoint of another
+        form is left to the Bus to reach."""
+        address = endpoint.partition("/")[2].split("#")[0].split("?")[0]
+        host, _, port = address.rpartition(":")
+        host = host.removeprefix("[").removesuffix("]")
+        if not (host and port.isdigit()):
+            return
         deadline = time.monotonic() + timeout_s
         while True:
             code = child.process.poll()
@@ -296,8 +306,9 @@ class Launcher:
             self._spawn("medium", "medium", medium)
         if announce:
             announce()
-        # The process that listens on the endpoint the launcher joins: one that fails to (a port
-        # taken, a bad TLS or ACL file) is named at once, not after the Bus's connect timeout.
+        # The process that listens on the endpoint the launcher joins: one that exits instead (a
+        # port it cannot bind, a bad TLS or ACL file) is named at once, not after the Bus's
+        # connect timeout.
         listener = "medium" if self.transport == "embedded" else ("router" if not multi else next(iter(routers)))
         self._wait_listening(self.children[listener], self.endpoint, timeout_s)
         self.bus = Bus(BusConfig(

@@ -12,7 +12,8 @@ estimate to first order in the noise. It is solved by Gauss-Newton with Levenber
 damping from a closed-form start; the covariance is the inverse Fisher information
 ``(J^T W J)^-1`` at the solution. A noise-free model (``sigma = 0``: infinite information) is
 solved with the relative weights ``K / d^2`` and gives a zero covariance; its ranges must then be
-fitted exactly (``NOISE_FREE_RESIDUAL``). Singular information
+fitted exactly (``NOISE_FREE_RESIDUAL``), so noise-free readings with cross-talk in them (an
+adjacent leak, chatter) give no fix, as any noise as small would. Singular information
 (a parameter the geometry cannot observe, e.g. all beacons at one point) gives no fix.
 
 The fit must explain the readings: at the right pose each mean reading is Gaussian about the

@@ -130,7 +130,7 @@ def remote_hosts_file(tmp_path):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     hosts = tmp_path / "hosts.toml"
-    hosts.write_text(f'port = {port}\n[[hosts]]\nname = "far"\nprefix = "{ssh} far"\naddress = "127.0.0.1"\n')
+    hosts.write_text(f'port = {port}\n[[hosts]]\nname = "far"\nprefix = "{ssh} far"\nremote = true\naddress = "127.0.0.1"\n')
     return hosts
 
 

@@ -142,6 +142,8 @@ def test_bad_arguments_raise():
     for setting in ("robot-only", "known-beacons"):  # the centre on beacon A: was a NaN bound
         with pytest.raises(ValueError, match="a receiver sits on a beacon"):
             crlb(TRIANGLE, np.array([*TRIANGLE[0], 0.3]), enhanced_layout(), WebotsModel(), K, setting=setting)
+    with pytest.raises(ValueError, match="the pose must be finite"):
+        crlb(TRIANGLE, np.array([1.0, np.nan, 0.0, 0.3]), enhanced_layout(), WebotsModel(), K)
 
 
 # --- the reference figures (tools/bench_accuracy.py --references) ---------------------

@@ -1,11 +1,15 @@
-"""swarm.launcher's checks made before any process starts (the runs themselves: integration)."""
+"""swarm.launcher's checks made before and while processes start, and how a host's prefix is
+read (the runs themselves: integration)."""
 
 from __future__ import annotations
+
+import socket
 
 import pytest
 
 from swarm.cli import main
-from swarm.launcher import OutputPathError, writable_output
+from swarm.hosts import HostConfig
+from swarm.launcher import Launcher, OutputPathError, writable_output
 
 
 def test_an_output_in_a_writable_directory_is_resolved(tmp_path):
@@ -24,3 +28,43 @@ def test_launch_refuses_an_unwritable_output_before_starting_anything(tmp_path, 
     assert main(["launch", option, str(tmp_path / "missing" / "out")]) == 2
     err = capsys.readouterr().err
     assert f"swarm: error: {option}" in err and "does not exist" in err
+
+
+@pytest.mark.parametrize(("prefix", "remote", "expected"), [
+    ("ssh core.lab", None, True), ("/usr/bin/ssh -p 2222 core.lab", None, True), ("ip netns exec lab-1", None, False),
+    ("", None, False), ("env", None, False), ("sudo -n ip netns exec lab-1", None, False),
+    ("my-ssh-wrapper core.lab", True, True), ("ssh core.lab", False, False),
+])
+def test_a_host_runs_its_commands_in_a_remote_shell_when_it_says_so_or_its_prefix_is_ssh(prefix, remote, expected):
+    assert HostConfig("h", prefix, remote).runs_remotely is expected
+
+
+class _Running:
+    """A child whose process has not exited."""
+
+    name, log_path = "router", "router.log"
+
+    class process:  # noqa: N801 (the part of Popen the wait uses)
+        @staticmethod
+        def poll():
+            return None
+
+
+@pytest.mark.parametrize(("family", "host", "form"), [
+    (socket.AF_INET, "127.0.0.1", "tcp/127.0.0.1:{port}"),
+    (socket.AF_INET, "127.0.0.1", "tls/127.0.0.1:{port}#iface=lo"),
+    (socket.AF_INET6, "::1", "tcp/[::1]:{port}"),
+])
+def test_the_listener_wait_reads_every_endpoint_form(family, host, form):
+    try:
+        listening = socket.socket(family)
+        listening.bind((host, 0))
+    except OSError as exc:
+        pytest.skip(f"no {host} here: {exc}")
+    with listening:
+        listening.listen()
+        Launcher._wait_listening(_Running, form.format(port=listening.getsockname()[1]), timeout_s=5)
+
+
+def test_the_listener_wait_leaves_an_endpoint_it_cannot_read_to_the_bus():
+    Launcher._wait_listening(_Running, "unixsock-stream//tmp/router.sock", timeout_s=0)
