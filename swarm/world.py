@@ -78,6 +78,7 @@ class World:
         self.layouts = [scenario.layout_of(r) for r in scenario.robots]
         self.poses = np.array([[*r.position, np.radians(r.heading_deg)] for r in scenario.robots], dtype=float)
         self.alive = np.ones(len(self.ids), dtype=bool)
+        self._gone: set[int] = set()  # the robots alive is False for: asked every tick
         self.keys = np.array([name_key(rid) for rid in self.ids], dtype=np.uint64)
         self.model = signal_model(scenario.radio)
         self.rules = channel_rules(scenario.radio)
@@ -118,11 +119,13 @@ class World:
         robot's next inbox says so."""
         if self.alive[self.index[robot_id]]:
             self.alive[self.index[robot_id]] = False
+            self._gone.add(self.index[robot_id])
             self._lost.append(robot_id)
 
     def rejoin(self, robot_id: str) -> None:
         """Let a dropped robot back in, where it stood when it left."""
         self.alive[self.index[robot_id]] = True
+        self._gone.discard(self.index[robot_id])
 
     def truth(self) -> np.ndarray:
         """Every robot's true pose ``(x, y, z, heading)`` in the beacons' global frame, (N, 4)."""
@@ -173,8 +176,8 @@ class World:
         """What the live robots' reports put on air this tick: the last tick's while every one
         tunes the same channel and sends the same bursts (a commitment, a beacon serving)."""
         current = tuple(map(reports.get, self.ids))
-        if not self.alive.all():
-            current = tuple(r if live else None for r, live in zip(current, self.alive.tolist()))
+        if self._gone:
+            current = tuple(None if i in self._gone else r for i, r in enumerate(current))
         air = self._air
         if air is not None and all(map(operator.is_, current, air.reports)):
             return air
