@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from swarm.evaluate import FixRecord, format_table, per_robot_table
+from swarm.process import OutputPathError, writable_output
 
 from .recorder import Session, read_session
 
@@ -188,6 +189,9 @@ def report(record: str | Path, json_path: str | Path | None = None, png_path: st
     write the JSON and the PNG; raises :class:`ReportError` for a file it cannot read."""
     out = sys.stdout if out is None else out
     record = Path(record)
+    for path, option in ((json_path, "--json"), (png_path, "--png")):
+        if path is not None:
+            writable_output(path, option)  # before the reading, not after it
     if not record.is_file():
         raise ReportError(f"{record}: no such file")
     try:
@@ -195,6 +199,8 @@ def report(record: str | Path, json_path: str | Path | None = None, png_path: st
     except Exception as exc:  # rerun raises several kinds for a file that is not a recording
         raise ReportError(f"{record}: cannot read it as a recording: {exc}") from exc
     records = load_fixes(session)
+    if not records:
+        raise ReportError(f"{record}: the recording holds no fixes (a run stopped before its first, or a recorder killed early)")
     rows = per_robot_table(records)
     rid = run_id(session)
     print(format_table(rows), file=out)

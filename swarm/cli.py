@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import sys
@@ -21,8 +22,19 @@ from pathlib import Path
 
 from .bus import DEFAULT_ENDPOINT, BusConfig
 from .config import ScenarioError, load_scenario
+from .process import EXIT_INCOMPLETE, EXIT_OK, EXIT_USAGE, OutputPathError, writable_output
 
-EXIT_USAGE = 2
+
+
+def _pace(text: str) -> float:
+    """A real-time factor: a finite number > 0 (argparse type)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
 
 
 def _scenario_args(p: argparse.ArgumentParser, positional: bool) -> None:
@@ -102,7 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
     _scenario_args(p, positional=True)
     p.add_argument("--record", default="session.rrd", help="the .rrd file to write (default session.rrd)")
     p.add_argument("--summary", default=None, help="write the run's summary JSON here")
-    p.add_argument("--realtime", type=float, default=None, metavar="FACTOR", help="pace sim time to FACTOR x wall time")
+    p.add_argument("--realtime", type=_pace, default=None, metavar="FACTOR", help="pace sim time to FACTOR x wall time")
     p.add_argument("--connect-viewer", default=None, metavar="URL", help="also stream to a Rerun viewer at URL")
     p.add_argument("--viewer", action="store_true",
                    help="open a live Rerun viewer (where a display exists; else say how to connect one)")
@@ -133,7 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--listen", default=None, metavar="ENDPOINT",
                    help="host the router in the medium's own session, listening here (instead of --connect)")
     _router_args(p)
-    p.add_argument("--realtime", type=float, default=None, metavar="FACTOR")
+    p.add_argument("--realtime", type=_pace, default=None, metavar="FACTOR")
     p.add_argument("--start-timeout", type=float, default=60.0, help="seconds to wait for every member")
 
     p = sub.add_parser("robot", help="run one robot")
@@ -177,20 +189,16 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--hosts links one router per host: it needs --transport router")
     try:
         if args.command == "launch":
-            from .launcher import OutputPathError, launch, spawn_viewer, writable_output
+            from .launcher import launch, spawn_viewer
 
-            try:
-                writable_output(args.record, "--record")  # before a viewer opens for nothing
-                if args.summary is not None:
-                    writable_output(args.summary, "--summary")
-                viewer_url = args.connect_viewer
-                if args.viewer and viewer_url is None:
-                    viewer_url = spawn_viewer()
-                return launch(args.scenario, tuple(args.overrides), args.record, args.summary, args.realtime,
-                              viewer_url, args.transport, args.hosts)
-            except OutputPathError as exc:
-                print(f"swarm: error: {exc}", file=sys.stderr)
-                return EXIT_USAGE
+            writable_output(args.record, "--record")  # before a viewer opens for nothing
+            if args.summary is not None:
+                writable_output(args.summary, "--summary")
+            viewer_url = args.connect_viewer
+            if args.viewer and viewer_url is None:
+                viewer_url = spawn_viewer()
+            return launch(args.scenario, tuple(args.overrides), args.record, args.summary, args.realtime,
+                          viewer_url, args.transport, args.hosts)
         if args.command == "batch":
             return _batch(args)
         if args.command == "router":
@@ -228,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
             except ReportError as exc:
                 print(f"swarm: error: {exc}", file=sys.stderr)
                 return 1
-    except ScenarioError as exc:
+    except (ScenarioError, OutputPathError) as exc:
         print(f"swarm: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     return EXIT_USAGE
@@ -238,6 +246,8 @@ def _batch(args) -> int:
     from .evaluate import format_table, per_robot_table
     from .sim import run_batch
 
+    if args.json:
+        writable_output(args.json, "--json")  # before the run, not after it
     scenario = load_scenario(args.scenario, args.overrides)
     result = run_batch(scenario)
     print(format_table(per_robot_table(result.fixes)))
@@ -245,7 +255,7 @@ def _batch(args) -> int:
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"seed": scenario.seed, "ticks": result.ticks, "fixes": [r.to_dict() for r in result.fixes]}, f, indent=2)
-    return 0
+    return EXIT_OK if result.completed else EXIT_INCOMPLETE  # as swarm launch
 
 
 if __name__ == "__main__":

@@ -35,7 +35,18 @@ from .bus import Bus, BusConfig
 from .config import Scenario, ScenarioError, load_scenario
 from .evaluate import FixRecord, FixScorer, format_table, per_robot_table
 from .keys import Keys, KeyExprError
-from .process import STOP_GRACE_S, Mailbox, Rejections, die_with_parent
+from .process import (
+    EXIT_FAILED,
+    EXIT_INCOMPLETE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    STOP_GRACE_S,
+    Mailbox,
+    OutputPathError,
+    Rejections,
+    die_with_parent,
+    writable_output,
+)
 from .hosts import load_hosts
 from .messages import END_STATES
 from .security import make_tls, read_credentials, write_run_security
@@ -47,7 +58,6 @@ RECORDER_GRACE_S = 65.0  # > the recorder's own drain and finalize timeouts (it 
 #: Wait at most this long after the end for fixes the medium counted to reach the launcher.
 DRAIN_TIMEOUT_S = 3.0
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INCOMPLETE, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 #: ``router``: a separate router process every process connects to. ``embedded``: the medium's
 #: own session is the router, which saves a hop and a process on every message of a tick.
 TRANSPORTS = ("router", "embedded")
@@ -98,26 +108,6 @@ class Progress:
     events: list[dict] = field(default_factory=list)
     rejections: dict[str, dict[str, int]] = field(default_factory=dict)  # per source, per kind
     timing: dict[str, float] = field(default_factory=dict)
-
-
-class OutputPathError(ValueError):
-    """An output file the run could not write: checked before anything starts, so a run's
-    results are never lost to a typo at the end."""
-
-
-def writable_output(path: str | Path, option: str) -> Path:
-    """``path`` resolved, or :class:`OutputPathError` when its directory is missing or not
-    writable, or the path is a directory."""
-    resolved = Path(path).resolve()
-    if resolved.is_dir():
-        raise OutputPathError(f"{option} {path}: is a directory")
-    if not resolved.parent.is_dir():
-        raise OutputPathError(f"{option} {path}: directory {resolved.parent} does not exist")
-    if not os.access(resolved.parent, os.W_OK):
-        raise OutputPathError(f"{option} {path}: directory {resolved.parent} is not writable")
-    if resolved.exists() and not os.access(resolved, os.W_OK):
-        raise OutputPathError(f"{option} {path}: the file is not writable")
-    return resolved
 
 
 class Launcher:

@@ -1,5 +1,6 @@
 """What every swarm process shares: one mailbox for its main thread, clean stop on signals, a
-watchdog, dying with its parent, and counted, rate-limited rejection of bad input."""
+watchdog, dying with its parent, counted, rate-limited rejection of bad input, and output
+paths checked before any work is done."""
 
 from __future__ import annotations
 
@@ -12,8 +13,13 @@ import sys
 import threading
 import time
 from collections import Counter
+from pathlib import Path
 from typing import Any
 
+#: Exit codes of ``swarm launch`` and ``swarm batch``: done; a process died; bad usage (a
+#: scenario, an option or an output path; nothing ran); ``max_ticks`` came before every agent
+#: was done; stopped by a signal.
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INCOMPLETE, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 #: After a stop is requested, a process that has not exited within this many seconds is ended.
 STOP_GRACE_S = 4.0
 #: A rejection kind is logged at most once per this many seconds.
@@ -113,3 +119,23 @@ class Rejections:
                 self._last[kind] = now
         if due:
             self._log.warning("rejected %s (%d so far): %s", kind, count, detail)
+
+
+class OutputPathError(ValueError):
+    """An output file the run could not write: checked before anything starts, so a run's
+    results are never lost to a typo at the end."""
+
+
+def writable_output(path: str | Path, option: str) -> Path:
+    """``path`` resolved, or :class:`OutputPathError` when its directory is missing or not
+    writable, or the path is a directory."""
+    resolved = Path(path).resolve()
+    if resolved.is_dir():
+        raise OutputPathError(f"{option} {path}: is a directory")
+    if not resolved.parent.is_dir():
+        raise OutputPathError(f"{option} {path}: directory {resolved.parent} does not exist")
+    if not os.access(resolved.parent, os.W_OK):
+        raise OutputPathError(f"{option} {path}: directory {resolved.parent} is not writable")
+    if resolved.exists() and not os.access(resolved, os.W_OK):
+        raise OutputPathError(f"{option} {path}: the file is not writable")
+    return resolved

@@ -3,9 +3,9 @@
 For each N it measures, side by side in one run on this machine:
 
 - ``runtime``: the real swarm (3 beacons + N - 3 agents running the paper protocol, dt = 10 ms,
-  recorder on) over the launcher's default transport;
+  recorder on) over ``--transport`` (default ``embedded``: the medium's session is the router);
 - ``null``: N processes that only answer the tick (decode the Inbox, encode a Report) over the
-  same transport, driven by this process;
+  same transport, driven by this process (with ``--transport router`` that is the naive one);
 - ``naive``: the same null swarm through a separate router process (one put per robot per tick),
   the baseline of notes/library-facts.md.
 
@@ -39,7 +39,7 @@ from swarm.bus import Bus, BusConfig  # noqa: E402
 from swarm.keys import Keys  # noqa: E402
 from swarm.launcher import Launcher, free_port  # noqa: E402
 from swarm.messages import Inbox, Report  # noqa: E402
-from swarm.process import Mailbox  # noqa: E402
+from swarm.process import Mailbox, OutputPathError, writable_output  # noqa: E402
 
 DEFAULT_NS = (8, 16, 32, 64, 128)
 QUICK_NS = (8, 16)
@@ -141,19 +141,20 @@ def null_robot(run: str, robot: str, endpoint: str) -> int:
     return 0
 
 
-def measure_null(n: int, ticks: int, pattern: str, workdir: Path) -> dict:
-    """Drive N null robots from this process; ``naive`` goes through a separate router process."""
+def measure_null(n: int, ticks: int, pattern: str, workdir: Path, transport: str = "embedded") -> dict:
+    """Drive N null robots from this process over ``transport``, as the runtime's; ``naive``
+    goes through a separate router process whatever it is."""
     run = f"null{n}{pattern}"
     keys, mailbox = Keys(run), Mailbox()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     here = str(Path(__file__).resolve())
     children = []
     try:
-        if pattern == "naive":
+        if pattern == "naive" or transport == "router":
             children.append(subprocess.Popen([sys.executable, "-m", "swarm.cli", "router", "--listen", endpoint],
                                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
             config = BusConfig(connect=(endpoint,))
-        else:  # the launcher's default transport: the driver's session is the router
+        else:  # embedded: the driver's session is the router, as the medium's is
             config = BusConfig(connect=(), listen=(endpoint,), mode="router")
         with Bus(config) as bus:
             alive = set()
@@ -217,7 +218,7 @@ def bench(
     rows = []
     for n in ns:
         count = ticks or ticks_for(n)
-        group = [measure_runtime(n, count, transport, workdir), measure_null(n, count, "null", workdir),
+        group = [measure_runtime(n, count, transport, workdir), measure_null(n, count, "null", workdir, transport),
                  measure_null(n, count, "naive", workdir)]
         runtime, null, naive = group
         runtime["ratio_to_null"] = runtime["ticks_per_s"] / null["ticks_per_s"]
@@ -255,10 +256,17 @@ def main(argv: list[str] | None = None) -> int:
     group = parser.add_mutually_exclusive_group()
     group.add_argument("--quick", action="store_true", help=f"N = {QUICK_NS} only")
     group.add_argument("--max", action="store_true", help=f"N = {MAX_NS}")
-    parser.add_argument("--n", type=int, action="append", help="measure these N instead")
+    parser.add_argument("--n", type=int, action="append", help="measure these N instead (at least 4: 3 beacons and an agent)")
     parser.add_argument("--transport", choices=("router", "embedded"), default="embedded")
     parser.add_argument("--json", default=None, help="write the rows as JSON here")
     args = parser.parse_args(argv)
+    if args.n and min(args.n) < 4:
+        parser.error(f"--n must be at least 4 (3 beacons and an agent), got {min(args.n)}")
+    if args.json:
+        try:
+            writable_output(args.json, "--json")  # before the work, not after it
+        except OutputPathError as exc:
+            parser.error(str(exc))
     ns = args.n or (QUICK_NS if args.quick else MAX_NS if args.max else DEFAULT_NS)
     started = time.monotonic()
     print(f"bench_runtime: N = {list(ns)}, dt = {DT_S * 1e3:.0f} ms, {os.cpu_count()} cores; runtime transport {args.transport}")

@@ -44,6 +44,7 @@ from swarm.config import BEACON_ROLE_NAMES, Scenario, load_scenario, signal_mode
 from swarm.crlb import crlb
 from swarm.evaluate import FixRecord
 from swarm.geometry import beacon_frame
+from swarm.process import OutputPathError, writable_output
 from swarm.sim import run_batch
 
 NOISE_SCENARIO = "paper-noise"
@@ -386,6 +387,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.runs < 1:
         parser.error("--runs must be >= 1")
+    if args.json:
+        try:
+            writable_output(args.json, "--json")  # before the work, not after it
+        except OutputPathError as exc:
+            parser.error(str(exc))
+    if args.plots:
+        try:
+            os.makedirs(args.plots, exist_ok=True)  # written last: a directory it cannot make fails now
+        except OSError as exc:
+            parser.error(f"--plots {args.plots}: {exc.strerror}")
     if args.plots:
         try:
             import matplotlib  # noqa: F401  (fail before the simulation, not after)

@@ -22,12 +22,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench_runtime import rss_mib, scenario_toml  # noqa: E402
-from swarm.launcher import EXIT_INCOMPLETE, Launcher  # noqa: E402
+from swarm.launcher import Launcher  # noqa: E402
+from swarm.process import EXIT_INCOMPLETE, OutputPathError, writable_output  # noqa: E402
 
 #: RSS may grow by at most this fraction (plus a MiB of slack) between start and end to count as flat.
 FLAT = 0.05
 #: The fraction of the ticks run before the start sample.
 WARMUP = 0.1
+MEMORY_VERDICT = {True: "flat", False: "GREW", None: "not judged (the run ended before its warm-up was sampled)"}
 
 
 def soak(n: int, ticks: int, workdir: Path) -> dict:
@@ -41,27 +43,29 @@ def soak(n: int, ticks: int, workdir: Path) -> dict:
         start: dict[str, float] = {}
 
         def after_warmup(running: Launcher) -> None:
-            if not start and running.progress.tick >= WARMUP * ticks:
+            # Sampled while it still runs: a short run's first progress may be its end.
+            if not start and not running.finished and running.progress.tick >= WARMUP * ticks:
                 start.update({name: rss_mib(pid) for name, pid in pids.items()})
 
         ok = launcher.wait_finished(timeout_s=3600, on_progress=after_warmup)
         end = {name: rss_mib(pid) for name, pid in pids.items()}
-        start = start or up  # a run too short to report its progress
     finally:
         code = launcher.stop()
+    judged = bool(start)  # else the run was too short to sample after its warm-up
+    start = start or up
     summary = launcher.summary()
     timing = summary["timing"]
     counted = launcher.progress.fixes
     scored = {rid: launcher.scorer.scored(rid) for rid in counted}
     rows = [{"process": name, "rss_up_mib": up[name], "rss_start_mib": start[name], "rss_end_mib": end[name],
-             "flat": end[name] <= start[name] * (1 + FLAT) + 1.0} for name in pids]
+             "flat": end[name] <= start[name] * (1 + FLAT) + 1.0 if judged else None} for name in pids]
     return {
         "n": n, "ticks_requested": ticks, "ticks_run": timing.get("ticks"), "wall_s": timing.get("wall_s"),
         # Its agents never finish (fixes = 1000000): the tick budget ends the run, "incomplete".
         "ticks_per_s": timing.get("ticks_per_s"), "ended": ok, "state": summary["state"],
         "exit_code": code, "fixes_counted": sum(counted.values()), "fixes_scored": sum(scored.values()),
         "rejections": summary["rejections"], "processes": rows,
-        "memory_flat": all(r["flat"] for r in rows),
+        "memory_flat": all(r["flat"] for r in rows) if judged else None,  # None: too short to judge
         "no_tick_lost": timing.get("ticks") == ticks and scored == counted,
     }
 
@@ -72,19 +76,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ticks", type=int, default=20_000)
     parser.add_argument("--json", default=None)
     args = parser.parse_args(argv)
+    if args.n < 4 or args.ticks < 1:
+        parser.error(f"needs --n >= 4 (3 beacons and an agent) and --ticks >= 1, got {args.n} and {args.ticks}")
+    if args.json:
+        try:
+            writable_output(args.json, "--json")  # before the work, not after it
+        except OutputPathError as exc:
+            parser.error(str(exc))
     result = soak(args.n, args.ticks, Path(tempfile.mkdtemp(prefix="soak-")))
     for row in result["processes"]:
         print(f"{row['process']:<10} RSS {row['rss_up_mib']:6.1f} up, {row['rss_start_mib']:6.1f} after warm-up "
               f"-> {row['rss_end_mib']:6.1f} MiB at the end"
-              f"{'' if row['flat'] else '  GREW'}")
+              f"{'  GREW' if row['flat'] is False else ''}")
     print(f"soak: {result['n']} robots, {result['ticks_run']}/{result['ticks_requested']} ticks in "
           f"{result['wall_s']:.0f} s ({result['ticks_per_s']:.0f} ticks/s); fixes scored "
           f"{result['fixes_scored']}/{result['fixes_counted']}; rejections {result['rejections'] or 'none'}; "
-          f"memory {'flat' if result['memory_flat'] else 'GREW'}; {'no tick lost' if result['no_tick_lost'] else 'TICKS LOST'}")
+          f"memory {MEMORY_VERDICT[result['memory_flat']]}; {'no tick lost' if result['no_tick_lost'] else 'TICKS LOST'}")
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2))
     ran_out = result["ended"] and result["state"] == "incomplete" and result["exit_code"] == EXIT_INCOMPLETE
-    return 0 if result["memory_flat"] and result["no_tick_lost"] and ran_out else 1
+    return 0 if result["memory_flat"] is not False and result["no_tick_lost"] and ran_out else 1
 
 
 if __name__ == "__main__":

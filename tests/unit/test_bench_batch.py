@@ -57,3 +57,9 @@ def test_main_prints_the_table_and_the_fit_and_writes_json(tmp_path, capsys):
     assert [r["n"] for r in document["rows"]] == [4, 8]
     assert document["rows"][0]["cost_ratio"] == 1.0
     assert document["cost_span"] >= 1.0 and document["reading_cost_span"] >= 1.0 and document["fit_ns_per_reception"] != 0
+
+
+def test_an_output_it_cannot_write_is_refused_before_measuring(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        tool.main(["--json", str(tmp_path / "nodir" / "b.json")])
+    assert exit_info.value.code == 2 and "does not exist" in capsys.readouterr().err

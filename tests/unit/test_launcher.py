@@ -68,3 +68,17 @@ def test_the_listener_wait_reads_every_endpoint_form(family, host, form):
 
 def test_the_listener_wait_leaves_an_endpoint_it_cannot_read_to_the_bus():
     Launcher._wait_listening(_Running, "unixsock-stream//tmp/router.sock", timeout_s=0)
+
+
+def test_batch_says_incomplete_like_launch_and_checks_its_output_first(tmp_path, capsys):
+    assert main(["batch", "--set", "max_ticks=50"]) == 3  # cut short, as swarm launch's exit 3
+    assert "stopped at max_ticks" in capsys.readouterr().out
+    assert main(["batch", "--json", str(tmp_path / "nodir" / "b.json")]) == 2
+    assert "--json" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("factor", ["-1", "0", "nan", "inf", "fast"])
+def test_a_pace_must_be_a_finite_factor_above_zero(factor, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["launch", "--realtime", factor])
+    assert exit_info.value.code == 2 and "--realtime" in capsys.readouterr().err

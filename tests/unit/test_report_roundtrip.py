@@ -126,3 +126,16 @@ def test_report_refuses_what_is_not_a_recording(tmp_path):
     (tmp_path / "bad.rrd").write_bytes(b"not a recording")
     with pytest.raises(report.ReportError, match="cannot read"):
         report.report(tmp_path / "bad.rrd")
+
+
+def test_report_refuses_a_recording_without_fixes_and_unwritable_outputs_before_reading(tmp_path):
+    path = tmp_path / "empty.rrd"
+    rec = open_recording("unit-run", str(path))
+    Recorder(rec, DT_S).truth(0, ("A", "r1"), ("beacon-A", "agent"), np.zeros((2, 4)))
+    rec.flush()
+    rec.disconnect()
+    assert finalize_recording(str(path), logging.getLogger("test"))
+    with pytest.raises(report.ReportError, match="holds no fixes"):
+        report.report(path)
+    with pytest.raises(report.OutputPathError, match="does not exist"):  # checked before reading
+        report.report(tmp_path / "missing.rrd", tmp_path / "nodir" / "r.json")
