@@ -203,7 +203,8 @@ def measure_null(n: int, ticks: int, pattern: str, workdir: Path, transport: str
                 child.wait()
     p50, p99 = np.percentile(latencies, [50, 99])
     return {
-        "n": n, "pattern": pattern, "ticks": ticks, "ticks_per_s": ticks / wall, "rtf": ticks / wall * DT_S,
+        "n": n, "pattern": pattern, "transport": "router" if pattern == "naive" or transport == "router" else "embedded",
+        "ticks": ticks, "ticks_per_s": ticks / wall, "rtf": ticks / wall * DT_S,
         "p50_ms": 1e3 * float(p50), "p99_ms": 1e3 * float(p99), "cpu_s_per_robot_tick": cpu / (n * ticks),
         "rss_mib_robot": float(np.mean(rss)),
     }

@@ -32,10 +32,17 @@ def test_bench_runtime_runs_the_swarm_and_both_null_patterns_side_by_side(tmp_pa
     assert runtime["ratio_to_null"] == pytest.approx(runtime["ticks_per_s"] / null["ticks_per_s"])
     assert runtime["ratio_to_naive"] == pytest.approx(runtime["ticks_per_s"] / naive["ticks_per_s"])
     assert null["ratio_to_naive"] == pytest.approx(null["ticks_per_s"] / naive["ticks_per_s"])
+    assert [r["transport"] for r in rows] == ["embedded", "embedded", "router"]
     assert 0 < runtime["pss_mib_robot"] <= runtime["rss_mib_robot"]  # forked robots share pages
     assert runtime["rss_mib_medium"] > 0 and runtime["rss_mib_recorder"] > 0 and runtime["start_s"] > 0
     assert len(out.getvalue().splitlines()) == 3
     json.dumps(rows)  # what --json writes
+
+
+def test_under_the_router_transport_the_null_swarm_goes_through_a_router_too(tmp_path):
+    # Side by side means over the same transport: it used to be embedded whatever the runtime's.
+    rows = bench_runtime.bench([4], transport="router", workdir=tmp_path, out=io.StringIO(), ticks=50)
+    assert [(r["pattern"], r["transport"]) for r in rows] == [("runtime", "router"), ("null", "router"), ("naive", "router")]
 
 
 def test_soak_runs_every_tick_and_scores_every_fix(tmp_path):
