@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from swarm.evaluate import FixRecord, format_table, per_robot_table
-from swarm.process import OutputPathError, writable_output
+from swarm.process import writable_output
 
 from .recorder import Session, read_session
 

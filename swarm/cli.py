@@ -25,7 +25,6 @@ from .config import ScenarioError, load_scenario
 from .process import EXIT_INCOMPLETE, EXIT_OK, EXIT_USAGE, OutputPathError, writable_output
 
 
-
 def _pace(text: str) -> float:
     """A real-time factor: a finite number > 0 (argparse type)."""
     try:

@@ -42,7 +42,6 @@ from .process import (
     EXIT_OK,
     STOP_GRACE_S,
     Mailbox,
-    OutputPathError,
     Rejections,
     die_with_parent,
     writable_output,

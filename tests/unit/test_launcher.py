@@ -9,7 +9,8 @@ import pytest
 
 from swarm.cli import main
 from swarm.hosts import HostConfig
-from swarm.launcher import Launcher, OutputPathError, writable_output
+from swarm.launcher import Launcher
+from swarm.process import OutputPathError, writable_output
 
 
 def test_an_output_in_a_writable_directory_is_resolved(tmp_path):

@@ -14,6 +14,7 @@ from services import report
 from services.recorder import Recorder, finalize_recording, open_recording, read_session, rerun_executable
 from swarm.evaluate import FixRecord, format_table, per_robot_table
 from swarm.messages import Inbox, Source
+from swarm.process import OutputPathError
 
 DT_S = 0.01
 
@@ -137,5 +138,5 @@ def test_report_refuses_a_recording_without_fixes_and_unwritable_outputs_before_
     assert finalize_recording(str(path), logging.getLogger("test"))
     with pytest.raises(report.ReportError, match="holds no fixes"):
         report.report(path)
-    with pytest.raises(report.OutputPathError, match="does not exist"):  # checked before reading
+    with pytest.raises(OutputPathError, match="does not exist"):  # checked before reading
         report.report(tmp_path / "missing.rrd", tmp_path / "nodir" / "r.json")
