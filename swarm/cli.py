@@ -22,7 +22,7 @@ from pathlib import Path
 
 from .bus import DEFAULT_ENDPOINT, BusConfig
 from .config import ScenarioError, load_scenario
-from .process import EXIT_INCOMPLETE, EXIT_OK, EXIT_USAGE, OutputPathError, writable_output
+from .process import EXIT_INCOMPLETE, EXIT_OK, EXIT_USAGE, OutputPathError, output_path
 
 
 def _pace(text: str) -> float:
@@ -111,8 +111,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("launch", help="run a multi-process swarm and record it")
     _scenario_args(p, positional=True)
-    p.add_argument("--record", default="session.rrd", help="the .rrd file to write (default session.rrd)")
-    p.add_argument("--summary", default=None, help="write the run's summary JSON here")
+    # Output paths are checked as arguments: before a viewer opens or anything runs.
+    p.add_argument("--record", default="session.rrd", type=output_path, help="the .rrd file to write (default session.rrd)")
+    p.add_argument("--summary", default=None, type=output_path, help="write the run's summary JSON here")
     p.add_argument("--realtime", type=_pace, default=None, metavar="FACTOR", help="pace sim time to FACTOR x wall time")
     p.add_argument("--connect-viewer", default=None, metavar="URL", help="also stream to a Rerun viewer at URL")
     p.add_argument("--viewer", action="store_true",
@@ -124,7 +125,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("batch", help="run a scenario in the in-process batch simulator")
     _scenario_args(p, positional=True)
-    p.add_argument("--json", default=None, help="write the fixes as JSON here")
+    p.add_argument("--json", default=None, type=output_path, help="write the fixes as JSON here")
 
     p = sub.add_parser("router", help="run the Zenoh router")
     p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT", help=f"default {DEFAULT_ENDPOINT}")
@@ -190,9 +191,6 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "launch":
             from .launcher import launch, spawn_viewer
 
-            writable_output(args.record, "--record")  # before a viewer opens for nothing
-            if args.summary is not None:
-                writable_output(args.summary, "--summary")
             viewer_url = args.connect_viewer
             if args.viewer and viewer_url is None:
                 viewer_url = spawn_viewer()
@@ -245,8 +243,6 @@ def _batch(args) -> int:
     from .evaluate import format_table, per_robot_table
     from .sim import run_batch
 
-    if args.json:
-        writable_output(args.json, "--json")  # before the run, not after it
     scenario = load_scenario(args.scenario, args.overrides)
     result = run_batch(scenario)
     print(format_table(per_robot_table(result.fixes)))

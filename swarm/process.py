@@ -4,6 +4,7 @@ paths checked before any work is done."""
 
 from __future__ import annotations
 
+import argparse
 import ctypes
 import logging
 import os
@@ -139,3 +140,13 @@ def writable_output(path: str | Path, option: str) -> Path:
     if resolved.exists() and not os.access(resolved, os.W_OK):
         raise OutputPathError(f"{option} {path}: the file is not writable")
     return resolved
+
+
+def output_path(text: str) -> str:
+    """An argparse ``type`` for an output file: ``text`` when :func:`writable_output` takes it,
+    else a usage error (exit 2) before the command does any work."""
+    try:
+        writable_output(text, "path")
+    except OutputPathError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text

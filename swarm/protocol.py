@@ -150,14 +150,7 @@ class BeaconProgram:
             role = pending[0]
             if inbox.channel == self.spec.beacon_channels[role] and role in inbox.coordinates:
                 acc = self._located[role]
-                for block in runs_of(inbox, role):
-                    if block.shape[1] != self.spec.layout.size:
-                        self.rejected_readings += block.size
-                        continue
-                    finite = np.isfinite(block)
-                    acc.total += np.where(finite, block, 0.0).sum(axis=0)
-                    acc.count += finite.sum(axis=0)
-                    self.rejected_readings += int((~finite).sum())
+                self.rejected_readings += acc.add(runs_of(inbox, role))
                 acc.coordinates = inbox.coordinates[role]
             pending = [r for r in self.others if self._located[r].count.min() < self.spec.beacons.survey_packets]
             if pending:
@@ -232,6 +225,20 @@ class _Accumulator:
     @classmethod
     def empty(cls, receivers: int) -> "_Accumulator":
         return cls(np.zeros(receivers), np.zeros(receivers, dtype=np.int64))
+
+    def add(self, blocks: list[np.ndarray]) -> int:
+        """Add the finite readings of reading blocks ``(packets, receivers)``; returns how many
+        readings could not be used (not finite, or in a block of another layout's shape)."""
+        rejected = 0
+        for block in blocks:
+            if block.shape[1] != len(self.total):
+                rejected += block.size
+                continue
+            finite = np.isfinite(block)
+            self.total += np.where(finite, block, 0.0).sum(axis=0)
+            self.count += finite.sum(axis=0)
+            rejected += int((~finite).sum())
+        return rejected
 
     def observation(self) -> BeaconObservation:
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -381,14 +388,7 @@ class AgentProgram:
         if self._needs_coordinates and role not in inbox.coordinates:
             return  # the beacons are still surveying: these packets cannot be used yet
         acc = self.state.accumulators[role]
-        for block in runs_of(inbox, role):
-            if block.shape[1] != self.layout.size:
-                self.state.rejected_readings += block.size
-                continue
-            finite = np.isfinite(block)
-            acc.total += np.where(finite, block, 0.0).sum(axis=0)
-            acc.count += finite.sum(axis=0)
-            self.state.rejected_readings += int((~finite).sum())
+        self.state.rejected_readings += acc.add(runs_of(inbox, role))
         if role in inbox.coordinates:
             acc.coordinates = inbox.coordinates[role]
 

@@ -118,7 +118,7 @@ import numpy as np
 from swarm.crlb import crlb
 from swarm.estimators import BeaconObservation, Measurement, get_estimator
 from swarm.geometry import beacon_frame, enhanced_layout, receiver_positions
-from swarm.process import OutputPathError, writable_output
+from swarm.process import output_path
 from swarm.radio import LogDistanceModel, WebotsModel
 
 #: Beacons A, B, C (metres); A at the origin, B on +x, C on the +y side: the global frame.
@@ -543,18 +543,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--regions", nargs="+", choices=list(REGIONS), default=list(REGIONS), help="where the poses are drawn (default: all)"
     )
-    parser.add_argument("--json", metavar="PATH", help="also write the rows as JSON to PATH")
+    parser.add_argument("--json", metavar="PATH", type=output_path, help="also write the rows as JSON to PATH")
     parser.add_argument(
         "--references", action="store_true", help="instead: the issue's sigma = 0.1 reference figures under protocol variants"
     )
     args = parser.parse_args(argv)
     if args.trials < 1:
         parser.error("--trials must be >= 1")
-    if args.json:
-        try:
-            writable_output(args.json, "--json")  # before the work, not after it
-        except OutputPathError as exc:
-            parser.error(str(exc))
     if args.references:
         return _main_references(args)
 

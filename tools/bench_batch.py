@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from swarm import world as world_module  # noqa: E402
 from swarm.config import parse_scenario  # noqa: E402
 from swarm.messages import FOREVER, Burst, Report  # noqa: E402
-from swarm.process import OutputPathError, writable_output  # noqa: E402
+from swarm.process import output_path  # noqa: E402
 from swarm.world import World  # noqa: E402
 
 DEFAULT_NS = (8, 16, 32, 64, 128, 256, 512, 1024)
@@ -173,13 +173,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--ns", type=int, nargs="+", default=list(DEFAULT_NS))
     parser.add_argument("--seconds", type=float, default=2.0, help="time per N (the Ns run interleaved)")
-    parser.add_argument("--json", default=None)
+    parser.add_argument("--json", default=None, type=output_path)
     args = parser.parse_args(argv)
-    if args.json:
-        try:
-            writable_output(args.json, "--json")  # before the work, not after it
-        except OutputPathError as exc:
-            parser.error(str(exc))
     rows = measure(args.ns, args.seconds)
     print(f"{'N':>5} {'ticks':>6} {'receptions/s':>13} {'ns/reception':>12} {'ms/tick':>8} {'cost vs N=' + str(args.ns[0]):>12}"
           f" {'of it reading':>13}")

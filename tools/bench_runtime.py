@@ -39,7 +39,7 @@ from swarm.bus import Bus, BusConfig  # noqa: E402
 from swarm.keys import Keys  # noqa: E402
 from swarm.launcher import Launcher, free_port  # noqa: E402
 from swarm.messages import Inbox, Report  # noqa: E402
-from swarm.process import Mailbox, OutputPathError, writable_output  # noqa: E402
+from swarm.process import Mailbox, output_path  # noqa: E402
 
 DEFAULT_NS = (8, 16, 32, 64, 128)
 QUICK_NS = (8, 16)
@@ -259,15 +259,10 @@ def main(argv: list[str] | None = None) -> int:
     group.add_argument("--max", action="store_true", help=f"N = {MAX_NS}")
     parser.add_argument("--n", type=int, action="append", help="measure these N instead (at least 4: 3 beacons and an agent)")
     parser.add_argument("--transport", choices=("router", "embedded"), default="embedded")
-    parser.add_argument("--json", default=None, help="write the rows as JSON here")
+    parser.add_argument("--json", default=None, type=output_path, help="write the rows as JSON here")
     args = parser.parse_args(argv)
     if args.n and min(args.n) < 4:
         parser.error(f"--n must be at least 4 (3 beacons and an agent), got {min(args.n)}")
-    if args.json:
-        try:
-            writable_output(args.json, "--json")  # before the work, not after it
-        except OutputPathError as exc:
-            parser.error(str(exc))
     ns = args.n or (QUICK_NS if args.quick else MAX_NS if args.max else DEFAULT_NS)
     started = time.monotonic()
     print(f"bench_runtime: N = {list(ns)}, dt = {DT_S * 1e3:.0f} ms, {os.cpu_count()} cores; runtime transport {args.transport}")

@@ -44,7 +44,7 @@ from swarm.config import BEACON_ROLE_NAMES, Scenario, load_scenario, signal_mode
 from swarm.crlb import crlb
 from swarm.evaluate import FixRecord
 from swarm.geometry import beacon_frame
-from swarm.process import OutputPathError, writable_output
+from swarm.process import output_path
 from swarm.sim import run_batch
 
 NOISE_SCENARIO = "paper-noise"
@@ -382,16 +382,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--seed", type=int, default=None, help="first seed (default: each scenario's own)")
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: CPU count)")
-    parser.add_argument("--json", metavar="PATH", help="also write the rows as JSON to PATH")
+    parser.add_argument("--json", metavar="PATH", type=output_path, help="also write the rows as JSON to PATH")
     parser.add_argument("--plots", metavar="DIR", help=f"also write {NOISE_PLOT} and {DISTANCE_PLOT} (matplotlib) into DIR")
     args = parser.parse_args(argv)
     if args.runs < 1:
         parser.error("--runs must be >= 1")
-    if args.json:
-        try:
-            writable_output(args.json, "--json")  # before the work, not after it
-        except OutputPathError as exc:
-            parser.error(str(exc))
     if args.plots:
         try:
             os.makedirs(args.plots, exist_ok=True)  # written last: a directory it cannot make fails now

@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench_runtime import rss_mib, scenario_toml  # noqa: E402
 from swarm.launcher import Launcher  # noqa: E402
-from swarm.process import EXIT_INCOMPLETE, OutputPathError, writable_output  # noqa: E402
+from swarm.process import EXIT_INCOMPLETE, output_path  # noqa: E402
 
 #: RSS may grow by at most this fraction (plus a MiB of slack) between start and end to count as flat.
 FLAT = 0.05
@@ -74,15 +74,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--n", type=int, default=16)
     parser.add_argument("--ticks", type=int, default=20_000)
-    parser.add_argument("--json", default=None)
+    parser.add_argument("--json", default=None, type=output_path)
     args = parser.parse_args(argv)
     if args.n < 4 or args.ticks < 1:
         parser.error(f"needs --n >= 4 (3 beacons and an agent) and --ticks >= 1, got {args.n} and {args.ticks}")
-    if args.json:
-        try:
-            writable_output(args.json, "--json")  # before the work, not after it
-        except OutputPathError as exc:
-            parser.error(str(exc))
     result = soak(args.n, args.ticks, Path(tempfile.mkdtemp(prefix="soak-")))
     for row in result["processes"]:
         print(f"{row['process']:<10} RSS {row['rss_up_mib']:6.1f} up, {row['rss_start_mib']:6.1f} after warm-up "

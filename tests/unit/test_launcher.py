@@ -26,9 +26,11 @@ def test_an_output_that_cannot_be_written_is_refused(tmp_path, name, problem):
 @pytest.mark.parametrize("option", ["--record", "--summary"])
 def test_launch_refuses_an_unwritable_output_before_starting_anything(tmp_path, capsys, option):
     # The run used to execute in full and lose its results to a traceback at the end.
-    assert main(["launch", option, str(tmp_path / "missing" / "out")]) == 2
+    with pytest.raises(SystemExit) as exit_info:  # a usage error of argparse, before anything runs
+        main(["launch", option, str(tmp_path / "missing" / "out")])
+    assert exit_info.value.code == 2
     err = capsys.readouterr().err
-    assert f"swarm: error: {option}" in err and "does not exist" in err
+    assert f"error: argument {option}" in err and "does not exist" in err
 
 
 @pytest.mark.parametrize(("prefix", "remote", "expected"), [
@@ -74,7 +76,9 @@ def test_the_listener_wait_leaves_an_endpoint_it_cannot_read_to_the_bus():
 def test_batch_says_incomplete_like_launch_and_checks_its_output_first(tmp_path, capsys):
     assert main(["batch", "--set", "max_ticks=50"]) == 3  # cut short, as swarm launch's exit 3
     assert "stopped at max_ticks" in capsys.readouterr().out
-    assert main(["batch", "--json", str(tmp_path / "nodir" / "b.json")]) == 2
+    with pytest.raises(SystemExit) as exit_info:
+        main(["batch", "--json", str(tmp_path / "nodir" / "b.json")])
+    assert exit_info.value.code == 2
     assert "--json" in capsys.readouterr().err
 
 
