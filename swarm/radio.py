@@ -201,12 +201,13 @@ class Deliveries:
 
     Pairs come sorted by robot, then by packet. ``readings`` holds, pair after pair, one reading
     per receiver of the pair's robot in layout order, so a robot's block reshapes to
-    ``(its packets, its receivers)``; ``offset[p]`` is where pair ``p``'s readings start.
+    ``(its packets, its receivers)``; ``offset[p]`` is where pair ``p``'s readings start. Read
+    with a block of ticks' noise (:func:`read_powers`), ``readings`` has a row per tick.
     """
 
     robot: np.ndarray  # (D,) int
     packet: np.ndarray  # (D,) int
-    readings: np.ndarray  # (E,) with E = sum of the receiver counts of the pairs' robots
+    readings: np.ndarray  # (E,) with E = sum of the receiver counts of the pairs' robots, or (ticks, E)
     offset: np.ndarray  # (D + 1,) int
 
 
@@ -362,10 +363,35 @@ def read_deliveries(
     normals: np.ndarray | None = None,
 ) -> Deliveries:
     """The readings of ``plan``'s deliveries at the receivers' and packets' positions of this
-    tick, after the SIR threshold (:func:`receive` gives the equations). ``normals``, the
-    plan's noise draws at ``tick`` (``plan.noise(tick)[0]``), when the caller drew them ahead."""
-    entry_row, entry_packet = plan.entry_row, plan.entry_packet
+    tick, after the SIR threshold (:func:`receive` gives the equations): :func:`read_powers` of
+    :func:`received_powers`. ``normals``, the plan's noise draws at ``tick``
+    (``plan.noise(tick)[0]``), when the caller drew them ahead."""
     normals = plan.noise(tick)[0] if normals is None else normals
+    return read_powers(model, received_powers(model, channels, plan, tx, rx), normals)
+
+
+@dataclass(frozen=True)
+class ReceivedPowers:
+    """The noise-free part of a tick's deliveries (:func:`received_powers`): the pairs that
+    pass the SIR threshold, as in :class:`Deliveries`, and ``total``, the noise-free power in
+    each of their entries' slots, pair after pair. ``kept`` masks the plan's entries that
+    ``total`` holds, or is None when it holds them all.
+
+    It depends on the plan and the positions only, never on the tick: a caller whose robots
+    stand still may read it with many ticks' noise at once (:func:`read_powers`).
+    """
+
+    robot: np.ndarray  # (D',) int
+    packet: np.ndarray  # (D',) int
+    offset: np.ndarray  # (D' + 1,) int
+    total: np.ndarray  # (E',) linear power
+    kept: np.ndarray | None  # (E,) bool over the plan's entries
+
+
+def received_powers(model: RadioModel, channels: Channels, plan: DeliveryPlan, tx: Transmissions, rx: Receivers) -> ReceivedPowers:
+    """The noise-free slot power of each of ``plan``'s entries at the receivers' and packets'
+    positions, and which pairs the SIR threshold keeps (:func:`receive` gives the equations)."""
+    entry_row, entry_packet = plan.entry_row, plan.entry_packet
     robot_idx, packet_idx, offset = plan.robot, plan.packet, plan.offset
     if plan.isolated:
         # ``take`` gathers rows several times faster than fancy indexing on small arrays.
@@ -396,12 +422,19 @@ def read_deliveries(
             sir_db = 10.0 * np.log10(s / i)
         keep = ~(sir_db < channels.sir_threshold_db)  # i == 0 gives +inf (or nan for s == 0)
         if not keep.all():  # else the plan's own pairs: a caller may know them (World does)
-            keep_entry = keep[plan.entry_pair]
-            robot_idx, packet_idx = robot_idx[keep], packet_idx[keep]
-            total, normals = total[keep_entry], normals[keep_entry]
+            kept = keep[plan.entry_pair]
             offset = np.concatenate([[0], np.cumsum(plan.per_pair[keep])])
+            return ReceivedPowers(robot_idx[keep], packet_idx[keep], offset, total[kept], kept)
+    return ReceivedPowers(robot_idx, packet_idx, offset, total, None)
 
-    return Deliveries(robot_idx, packet_idx, model.measure(total, normals), offset)
+
+def read_powers(model: RadioModel, powers: ReceivedPowers, normals: np.ndarray) -> Deliveries:
+    """The deliveries of ``powers`` read with the plan's noise draws ``normals``: one tick's,
+    (E,), or a block of ticks', (ticks, E), for readings (ticks, E'), row ``k`` the same bits as
+    reading row ``k`` alone (the model's reading is elementwise)."""
+    if powers.kept is not None:
+        normals = normals[..., powers.kept]
+    return Deliveries(powers.robot, powers.packet, model.measure(powers.total, normals), powers.offset)
 
 
 def _no_shared_slot(slot: np.ndarray, channel: np.ndarray) -> bool:

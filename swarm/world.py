@@ -12,13 +12,16 @@ faster than its motors: a command beyond the scenario's ``speed_mps`` / ``turn_r
 clamped to them, and a non-finite one is no motion (both listed in :attr:`World.clamped`), so
 no report can take a pose, and the packets sent from it, to inf or NaN.
 
-A tick is mostly the last one again: beacons serve the same burst, agents listen to one beacon
-for ``K`` packets and say so (``Report.until``). So the world keeps what the reports put on air
-while every one tunes the same channel and sends the same bursts, and with it the delivery plan
-(:func:`~swarm.radio.plan_deliveries`, when no packet can be lost at random or out of range),
-the noise of the ticks every report commits to, drawn in one block, and the inboxes' runs. Only
-the positions, the powers and the readings are computed every tick. Every reading is the same
-bit for bit as when everything is made afresh (tests/unit/test_world.py compares twin worlds).
+A tick is mostly the last one again: beacons serve the same burst, agents stand still and
+listen to one beacon for ``K`` packets and say so (``Report.until``). So the world keeps what
+the reports put on air while every one sends the same bursts (and, while every one tunes the
+same channel, the delivery plan, :func:`~swarm.radio.plan_deliveries`, when no packet can be
+lost at random or out of range), the noise of the ticks every report commits to, drawn in one
+block, and the inboxes' runs. The plan's powers (:func:`~swarm.radio.received_powers`) hold
+while none of the robots sending or receiving in it moves: while every one of them is told to
+stand still, they are read once with all the noise drawn ahead, else every tick. Every reading
+is the same bit for bit as when everything is made afresh (tests/unit/test_world.py compares
+twin worlds).
 """
 
 from __future__ import annotations
@@ -32,7 +35,16 @@ import numpy as np
 from .config import BEACON_ROLE_NAMES, Scenario, channel_rules, signal_model
 from .geometry import Frame, beacon_frame, receiver_positions
 from .messages import Burst, Inbox, Report, Source
-from .radio import DeliveryPlan, Receivers, Transmissions, plan_deliveries, read_deliveries
+from .radio import (
+    Deliveries,
+    DeliveryPlan,
+    ReceivedPowers,
+    Receivers,
+    Transmissions,
+    plan_deliveries,
+    read_powers,
+    received_powers,
+)
 from .rng import Stream, name_key
 
 
@@ -57,13 +69,13 @@ class _OnAir:
         self.tx, self.bursts, self.burst_of_packet = tx, bursts, burst_of_packet
 
 
-def _same_on_air(a: Report | None, b: Report | None) -> bool:
-    """Whether reports ``a`` and ``b`` tune the same channel and put the same packets on air:
-    bursts on the same channels and slots, of the same kind (so power). Roles and what bursts
-    announce change no reading: they are taken from the newer report."""
+def _same_packets(a: Report | None, b: Report | None) -> bool:
+    """Whether reports ``a`` and ``b`` put the same packets on air: bursts on the same channels
+    and slots, of the same kind (so power). Roles and what bursts announce change no reading:
+    they are taken from the newer report."""
     if a is b:
         return True
-    if a is None or b is None or a.channel != b.channel or len(a.bursts) != len(b.bursts):
+    if a is None or b is None or len(a.bursts) != len(b.bursts):
         return False
     return all(x.channel == y.channel and x.slots == y.slots and x.kind == y.kind for x, y in zip(a.bursts, b.bursts))
 
@@ -106,13 +118,18 @@ class World:
         self._rx_count = [l.size for l in self.layouts]
         self._rx_start = np.concatenate([[0], np.cumsum(self._rx_count)])
         self._rx_position = np.concatenate([receiver_positions(self.poses[i], l)[0] for i, l in enumerate(self.layouts)])
-        # What the last tick put on air, its delivery plan, the plan's noise drawn ahead and its
-        # inboxes' runs (module docstring).
+        # What the last tick put on air, its delivery plan and the robots that send or receive in
+        # it, the plan's noise drawn ahead, its powers and readings while those robots stand
+        # still, and its inboxes' runs (module docstring).
         self._air: _OnAir | None = None
         self._plan: DeliveryPlan | None = None
         self._planned_for: _OnAir | None = None
+        self._involved = np.zeros(len(self.ids), dtype=bool)
         self._noise: tuple[int, np.ndarray] | None = None  # (first tick, draws per tick and entry)
+        self._powers: ReceivedPowers | None = None
+        self._read: tuple[int, Deliveries] | None = None  # (first tick, readings per tick and entry)
         self._runs: list[tuple] | None = None
+        self._runs_for: np.ndarray | None = None  # the deliveries' pairs the runs were made for
 
     def remove(self, robot_id: str) -> None:
         """Drop a robot that died: it no longer transmits, receives or moves, and every other
@@ -145,27 +162,27 @@ class World:
         """
         tick = self.tick
         air = self._on_air(reports)
-        tx = Transmissions(self.poses[:, :3].take(air.tx.sender, axis=0), air.tx.channel, air.tx.slot, air.tx.power,
-                           air.tx.sender, air.tx.sender_key)
-        rx = air.rx
         plan = self._plan
         if plan is None or not plan.reusable or self._planned_for is not air:
-            plan = self._plan = plan_deliveries(self.rules, tx, rx, tick, self._rssi, self._loss)
-            self._planned_for, self._noise, self._runs = air, None, None
-        deliveries = read_deliveries(self.model, self.rules, plan, tx, rx, tick, self._normals(air, tick))
-        odometry = self._move(air.order, reports)
+            plan = self._plan = plan_deliveries(self.rules, self._transmissions_now(air), air.rx, tick, self._rssi, self._loss)
+            self._planned_for, self._noise, self._powers, self._read = air, None, None, None
+            # The robots whose poses the plan's powers depend on: its receivers, and the senders
+            # of the packets that reach a reading (only the delivered ones, when isolated).
+            self._involved = np.zeros(len(self.ids), dtype=bool)
+            self._involved[plan.robot] = True
+            self._involved[air.tx.sender.take(plan.packet) if plan.isolated else air.tx.sender] = True
+        deliveries, readings = self._readings(air, tick)
+        odometry, moved = self._move(air.order, reports)
+        if moved and self._involved[moved].any():
+            self._powers = self._read = None  # made at poses that no longer hold
         lost, self._lost = tuple(self._lost), []
 
-        # The runs of each robot's inbox follow from the plan alone unless the SIR threshold
-        # dropped pairs this tick (then the deliveries are arrays of their own).
-        unfiltered = deliveries.robot is plan.robot
-        if unfiltered and self._runs is not None:
-            runs = self._runs
-        else:
-            runs = self._inbox_runs(air, deliveries)
-            self._runs = runs if unfiltered else None
+        # The runs of each robot's inbox follow from the deliveries' pairs: the plan's own, for
+        # as long as it holds, unless the SIR threshold dropped some.
+        if self._runs is None or self._runs_for is not deliveries.robot:
+            self._runs, self._runs_for = self._inbox_runs(air, deliveries), deliveries.robot
+        runs = self._runs
         inboxes = {}
-        readings = deliveries.readings
         for rid, tuned_to, sources, start, stop, shape, coordinates, ranges, i in runs:
             inboxes[rid] = Inbox(tick + 1, tuned_to, sources, readings[start:stop].reshape(shape), dict(coordinates),
                                  dict(ranges), odometry[i], lost)
@@ -181,25 +198,54 @@ class World:
         air = self._air
         if air is not None and all(map(operator.is_, current, air.reports)):
             return air
-        if air is not None and all(map(_same_on_air, current, air.reports)):
-            # New reports that put the same packets on air (the batch simulator's, each tick):
-            # the packets and plan hold, but what the bursts announce is taken from these, bit
-            # for bit (0.0 == -0.0), so the inboxes' runs are made again.
-            air.reports, self._runs = current, None
-            air.bursts = [(self.ids[i], burst) for i in air.order for burst in current[i].bursts]
-            return air
-        order = [i for i, report in enumerate(current) if report is not None]
+        if air is not None and all(map(_same_packets, current, air.reports)):
+            # New reports that put the same packets on air (the batch simulator's, each tick;
+            # agents tuning to another beacon): the packets hold, but what the bursts announce
+            # is taken from these, bit for bit (0.0 == -0.0), so the inboxes' runs are made
+            # again. While every robot tunes the same channel, the plan holds too.
+            order, tx, burst_of_packet = air.order, air.tx, air.burst_of_packet
+            bursts = [(self.ids[i], burst) for i in order for burst in current[i].bursts]
+            if all(current[i].channel == air.reports[i].channel for i in order):
+                air.reports, air.bursts, self._runs = current, bursts, None
+                return air
+        else:
+            order = [i for i, report in enumerate(current) if report is not None]
+            tx, bursts, burst_of_packet = self._transmissions(order, reports)
         tuned = [int(current[i].channel) for i in order]
         channel = np.full(len(self.ids), -1, dtype=np.int64)
         channel[order] = tuned
-        tx, bursts, burst_of_packet = self._transmissions(order, reports)
         self._air = air = _OnAir(current, order, tuned, self._receivers(channel), tx, bursts, burst_of_packet)
         return air
 
+    def _transmissions_now(self, air: "_OnAir") -> Transmissions:
+        """The packets on air, from where their senders stand this tick."""
+        tx = air.tx
+        return Transmissions(self.poses[:, :3].take(tx.sender, axis=0), tx.channel, tx.slot, tx.power, tx.sender, tx.sender_key)
+
+    def _readings(self, air: "_OnAir", tick: int) -> tuple[Deliveries, np.ndarray]:
+        """This tick's deliveries and their readings, (E,). While the plan's robots stand still
+        their powers hold, and so they are read once for every tick of noise drawn ahead."""
+        if self._read is None or not self._read[0] <= tick < self._read[0] + len(self._read[1].readings):
+            if self._powers is None:
+                self._powers = received_powers(self.model, self.rules, self._plan, self._transmissions_now(air), air.rx)
+            normals = self._normals(air, tick)
+            if len(normals) > 1 and not self._standing(air):
+                normals = normals[:1]  # this tick's: a robot of the plan moves on
+            self._read = (tick, read_powers(self.model, self._powers, normals))
+        first, block = self._read
+        return block, block.readings[tick - first]
+
+    def _standing(self, air: "_OnAir") -> bool:
+        """Whether every robot of the plan is commanded to stand still (its report says no
+        motion): their powers hold for as long as their reports do."""
+        reports = air.reports
+        return all(tuple(reports[i].command) == (0.0, 0.0) for i in np.flatnonzero(self._involved).tolist())
+
     def _normals(self, air: "_OnAir", tick: int) -> np.ndarray:
-        """The plan's noise draws at ``tick``: drawn ahead, in one block, for as many ticks as
-        every report commits to (up to ``NOISE_TICKS_AHEAD`` and ``NOISE_BLOCK_DRAWS`` draws),
-        since a reusable plan holds that long; one tick's when nothing is committed."""
+        """The plan's noise draws from ``tick`` on, (ticks, E): drawn ahead, in one block, for
+        as many ticks as every report commits to (up to ``NOISE_TICKS_AHEAD`` and
+        ``NOISE_BLOCK_DRAWS`` draws), since a reusable plan holds that long; one tick's when
+        nothing is committed."""
         if self._noise is None or not self._noise[0] <= tick < self._noise[0] + len(self._noise[1]):
             committed = min((r.standing_until for r in air.reports if r is not None), default=tick)
             entries = max(1, len(self._plan.noise_state))
@@ -207,7 +253,7 @@ class World:
             if not self._plan.reusable:
                 ticks = 1  # remade next tick
             self._noise = (tick, self._plan.noise(tick, ticks))
-        return self._noise[1][tick - self._noise[0]]
+        return self._noise[1][tick - self._noise[0]:]
 
     def _inbox_runs(self, air: "_OnAir", deliveries) -> list[tuple]:
         """Per listening robot: ``(id, channel, sources, first and end reading, readings shape,
@@ -247,7 +293,7 @@ class World:
                          coordinates, ranges, i))
             entry += size
         # Robots outside ``order`` are tuned to -1 and receive nothing: every run was handed out.
-        assert run == len(run_robot) and entry == len(deliveries.readings)
+        assert run == len(run_robot) and entry == deliveries.readings.shape[-1]
         return runs
 
     def _transmissions(
@@ -268,7 +314,7 @@ class World:
         # One conversion for the four integer columns (each conversion has a fixed cost).
         sender_arr, channel_arr, slot_arr, burst_arr = np.array([sender, channel, slot, burst_of_packet], dtype=np.int64)
         tx = Transmissions(
-            position=self.poses[:, :3].take(sender_arr, axis=0),
+            position=self.poses[:, :3].take(sender_arr, axis=0),  # refreshed by _transmissions_now
             channel=channel_arr,
             slot=slot_arr,
             power=np.array(power, dtype=float),
@@ -288,10 +334,11 @@ class World:
             link_state=self._link_state,
         )
 
-    def _move(self, order: list[int], reports: Mapping[str, Report]) -> dict[int, tuple[float, float]]:
+    def _move(self, order: list[int], reports: Mapping[str, Report]) -> tuple[dict[int, tuple[float, float]], list[int]]:
+        """Each stepping robot's odometry, and the robots whose pose changed."""
         dt = self.scenario.dt_s
         sigma = self.scenario.agent.motion.odometry_sigma
-        odometry = {}
+        odometry, moved = {}, []
         self.clamped = []
         for i in order:
             command = tuple(reports[self.ids[i]].command)
@@ -309,6 +356,7 @@ class World:
             if v == 0.0 and omega == 0.0:
                 odometry[i] = (0.0, 0.0)
             else:
+                moved.append(i)
                 h = self.poses[i, 3]
                 self.poses[i, 0] += v * dt * np.cos(h)
                 self.poses[i, 1] += v * dt * np.sin(h)
@@ -317,4 +365,4 @@ class World:
                 self._rx_position[rows] = receiver_positions(self.poses[i], self.layouts[i])[0]
                 n = self._odometry.normal(self.keys[i], self.tick, np.arange(2))
                 odometry[i] = (float(v * dt * (1 + sigma * n[0])), float(omega * dt * (1 + sigma * n[1])))
-        return odometry
+        return odometry, moved

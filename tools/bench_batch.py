@@ -10,10 +10,11 @@ per reception is printed next to the first N's, and the tick's cost is split int
 per tick and a part per reception by a least-squares fit over the Ns (:func:`tick_cost_fit`):
 the fixed part is what a small swarm's few receptions cannot spread.
 
-Inside the same ticks it also times :func:`swarm.radio.read_deliveries` on its own: a tick's
-arithmetic (distances, powers, noise draws, readings over the delivered entries) without any
-of the bookkeeping around it (packets, plans, inboxes). How far that part's cost per reception
-spans over the Ns bounds how flat any tick made of the same numpy calls can be.
+Inside the same ticks it also times the world's arithmetic on its own
+(:func:`swarm.radio.received_powers` and :func:`swarm.radio.read_powers`: distances, powers and
+readings over the delivered entries) without the bookkeeping around it (packets, plans, noise
+draws, inboxes). How far that part's cost per reception spans over the Ns bounds how flat any
+tick made of the same numpy calls can be.
 
     python tools/bench_batch.py [--ns 8 64 1024] [--seconds S] [--json PATH]
 """
@@ -57,18 +58,32 @@ def scenario_data(n: int, seed: int = 1) -> dict:
     return {"name": f"batch-{n}", "seed": seed, "robots": robots}
 
 
-class _TimedReading:
-    """``read_deliveries`` as World calls it, adding the time spent inside to ``seconds``."""
+class _TimedArithmetic:
+    """While entered, the world's arithmetic (``ARITHMETIC``, as World looks it up in its module
+    on every step) adds the time spent inside to ``seconds``."""
 
-    def __init__(self, read) -> None:
-        self.read = read
+    ARITHMETIC = ("received_powers", "read_powers")
+
+    def __init__(self) -> None:
         self.seconds = 0.0
+        self._originals = {name: getattr(world_module, name) for name in self.ARITHMETIC}
 
-    def __call__(self, *args):
-        start = time.perf_counter()
-        deliveries = self.read(*args)
-        self.seconds += time.perf_counter() - start
-        return deliveries
+    def _timed(self, function):
+        def timed(*args):
+            start = time.perf_counter()
+            result = function(*args)
+            self.seconds += time.perf_counter() - start
+            return result
+        return timed
+
+    def __enter__(self) -> "_TimedArithmetic":
+        for name, function in self._originals.items():
+            setattr(world_module, name, self._timed(function))
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for name, function in self._originals.items():
+            setattr(world_module, name, function)
 
 
 class Workload:
@@ -81,7 +96,7 @@ class Workload:
     each window, outside the timing, and must not change.
     """
 
-    def __init__(self, n: int, reading: _TimedReading) -> None:
+    def __init__(self, n: int, reading: _TimedArithmetic) -> None:
         self.n = n
         self.reading = reading
         self.world = World(parse_scenario(scenario_data(n)))
@@ -98,7 +113,7 @@ class Workload:
         self.window = LISTEN_TICKS * max(1, round(stretches))
         self.per_tick = self._readings(inboxes)
         self.costs: list[float] = []  # seconds per tick, one per window
-        self.reading_costs: list[float] = []  # of which in read_deliveries
+        self.reading_costs: list[float] = []  # of which in the arithmetic
 
     def reports(self, tick: int) -> dict[str, Report]:
         """Every robot's report at ``tick``: the agents' are new at each stretch, as the medium
@@ -141,18 +156,14 @@ class Workload:
 def measure(ns: list[int], seconds: float) -> list[dict]:
     """Receptions per second of World.step at each N, interleaved: one window of
     ``WINDOW_S`` of each N in turn for ``seconds`` per N in all (at least three windows each),
-    each N's cost per tick the median of its windows; and the part of it in
-    ``read_deliveries``, the same way."""
-    reading = _TimedReading(world_module.read_deliveries)
-    world_module.read_deliveries = reading  # World looks it up in its module on every step
-    try:
+    each N's cost per tick the median of its windows; and the part of it in the world's
+    arithmetic, the same way."""
+    with _TimedArithmetic() as reading:
         loads = [Workload(n, reading) for n in ns]
         start = time.perf_counter()
         while time.perf_counter() - start < seconds * len(ns) or len(loads[0].costs) < 3:
             for load in loads:
                 load.run_window()
-    finally:
-        world_module.read_deliveries = reading.read
     return [load.row() for load in loads]
 
 
@@ -177,11 +188,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     rows = measure(args.ns, args.seconds)
     print(f"{'N':>5} {'ticks':>6} {'receptions/s':>13} {'ns/reception':>12} {'ms/tick':>8} {'cost vs N=' + str(args.ns[0]):>12}"
-          f" {'of it reading':>13}")
+          f" {'of it arithmetic':>16}")
     for row in rows:
         row["cost_ratio"] = row["ns_per_reception"] / rows[0]["ns_per_reception"]
         print(f"{row['n']:>5} {row['ticks']:>6} {row['receptions_per_s']:>13.3g} {row['ns_per_reception']:>12.0f} "
-              f"{row['ms_per_tick']:>8.2f} {row['cost_ratio']:>12.2f} {row['reading_ns_per_reception']:>13.0f}")
+              f"{row['ms_per_tick']:>8.2f} {row['cost_ratio']:>12.2f} {row['reading_ns_per_reception']:>16.0f}")
     document = {"rows": rows}
     if len({r["receptions"] / r["ticks"] for r in rows}) > 1:
         fixed_ms, ns_per_reception = tick_cost_fit(rows)
@@ -189,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
         reading_costs = [r["reading_ns_per_reception"] for r in rows]
         print(f"tick = {1e3 * fixed_ms:.0f} us fixed + {ns_per_reception:.0f} ns per reception (fit over the Ns); "
               f"cost per reception spans {max(costs) / min(costs):.2f}x, "
-              f"read_deliveries' alone {max(reading_costs) / min(reading_costs):.2f}x")
+              f"the arithmetic's alone {max(reading_costs) / min(reading_costs):.2f}x")
         document.update(fixed_ms_per_tick=fixed_ms, fit_ns_per_reception=ns_per_reception, cost_span=max(costs) / min(costs),
                         reading_cost_span=max(reading_costs) / min(reading_costs))
     if args.json:

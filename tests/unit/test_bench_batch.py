@@ -25,18 +25,25 @@ def test_a_tick_counts_every_agents_readings_of_its_beacons_burst():
         assert 0 < row["reading_ns_per_reception"] < row["ns_per_reception"]  # a part of the tick
 
 
-def test_the_reading_timer_sees_every_tick_and_is_taken_out_again(monkeypatch):
-    ticks = []
-    original = tool.world_module.read_deliveries
+def test_the_arithmetic_timer_sees_every_call_and_is_taken_out_again(monkeypatch):
+    calls = {name: 0 for name in tool._TimedArithmetic.ARITHMETIC}
 
-    def counted(*args):
-        ticks.append(args[5])  # model, rules, plan, tx, rx, tick
-        return original(*args)
+    def counting(name):
+        original = getattr(tool.world_module, name)
 
-    monkeypatch.setattr(tool.world_module, "read_deliveries", counted)
-    tool.measure([5], seconds=0.0)
-    assert tool.world_module.read_deliveries is counted
-    assert ticks == list(range(len(ticks))) and len(ticks) >= tool.WARMUP_TICKS + 3
+        def counted(*args):
+            calls[name] += 1
+            return original(*args)
+        return counted
+
+    for name in calls:
+        monkeypatch.setattr(tool.world_module, name, counting(name))
+    patched = {name: getattr(tool.world_module, name) for name in calls}
+    rows = tool.measure([5], seconds=0.0)
+    assert {name: getattr(tool.world_module, name) for name in calls} == patched
+    # Powers once per listening stretch (a new plan), read once per stretch of noise drawn ahead.
+    stretches = (tool.WARMUP_TICKS + rows[0]["ticks"] + rows[0]["windows"] * tool.LISTEN_TICKS) // tool.LISTEN_TICKS
+    assert calls == {"received_powers": stretches, "read_powers": stretches}
 
 
 def test_the_fit_recovers_a_fixed_and_a_per_reception_cost():
@@ -52,7 +59,7 @@ def test_main_prints_the_table_and_the_fit_and_writes_json(tmp_path, capsys):
     path = tmp_path / "batch.json"
     assert tool.main(["--ns", "4", "8", "--seconds", "0", "--json", str(path)]) == 0
     out = capsys.readouterr().out
-    assert "ns/reception" in out and "fixed +" in out and "read_deliveries' alone" in out
+    assert "ns/reception" in out and "fixed +" in out and "the arithmetic's alone" in out
     document = json.loads(path.read_text())
     assert [r["n"] for r in document["rows"]] == [4, 8]
     assert document["rows"][0]["cost_ratio"] == 1.0

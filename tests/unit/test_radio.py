@@ -403,6 +403,24 @@ def test_a_reusable_plan_read_at_another_tick_and_other_poses_gives_that_ticks_r
     assert deliveries_equal(radio.read_deliveries(model, rules, plan, tx_later, rx_later, new_tick), fresh)
 
 
+@settings(max_examples=200)
+@given(busy_ticks(), st.sampled_from(["webots", "log"]), st.integers(1, 12))
+def test_powers_read_with_a_block_of_ticks_noise_give_each_ticks_own_readings_bit_for_bit(tick_data, kind, ticks):
+    # World reads a standing swarm's powers once, with the noise of every tick it drew ahead:
+    # row k must be what reading the plan at tick + k alone gives, SIR losses included.
+    rows, robots, rules, _, tick = tick_data
+    rules = dataclasses.replace(rules, loss_probability=0.0)
+    model = WebotsModel(sigma=0.2) if kind == "webots" else LogDistanceModel()
+    tx, rx = transmissions(rows), receivers(robots)
+    plan = radio.plan_deliveries(rules, tx, rx, tick, RSSI, LOSS)
+    block = radio.read_powers(model, radio.received_powers(model, rules, plan, tx, rx), plan.noise(tick, ticks))
+    assert block.readings.shape == (ticks, block.offset[-1])
+    for k in range(ticks):
+        alone = radio.read_deliveries(model, rules, plan, tx, rx, tick + k)
+        assert [a.tobytes() for a in (block.robot, block.packet, block.offset, block.readings[k])] == [
+            a.tobytes() for a in (alone.robot, alone.packet, alone.offset, alone.readings)]
+
+
 @pytest.mark.parametrize(("rules", "reusable"), [
     (Channels(), True), (Channels(adjacent_leak=0.2, sir_threshold_db=3.0), True),
     (Channels(loss_probability=0.1), False), (Channels(max_range_m=5.0), False),

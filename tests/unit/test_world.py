@@ -9,6 +9,7 @@ from unittest import mock
 import numpy as np
 import pytest
 
+from swarm import world as world_module
 from swarm.config import load_scenario
 from swarm.messages import FOREVER, Burst, Report
 from swarm.radio import DeliveryPlan, plan_deliveries
@@ -35,8 +36,9 @@ def r2_pose(world):
 
 def step_afresh(world, reports):
     """``world.step`` with nothing kept from the tick before (what was on air, the plan, the
-    noise drawn ahead, the inboxes' runs): the reference a world that keeps them must match."""
-    world._air = world._plan = world._planned_for = world._noise = world._runs = None
+    noise drawn ahead, the powers and readings, the inboxes' runs): the reference a world that
+    keeps them must match."""
+    world._air = world._plan = world._planned_for = world._noise = world._powers = world._read = world._runs = None
     return world.step(reports)
 
 
@@ -145,6 +147,53 @@ def test_a_kept_delivery_plan_gives_the_readings_of_a_fresh_one_and_is_remade_on
     # Noise for as long as everyone committed: ticks 0-2 (r1), one tick at a time while r2
     # commits to nothing, 7-19 once it has left (its return at 8 voids that plan), then 8-19.
     assert drawn == [(0, 3), (3, 1), (4, 1), (5, 1), (6, 1), (7, 13), (8, 12)]
+
+
+@pytest.mark.parametrize(("scenario", "chatter_channel", "heard"), [
+    (load_scenario(overrides=["channels=[1, 2, 3, 4]"]), 4, False), (SCENARIO, 2, True),
+], ids=["chatter-unheard", "chatter-in-r1s-slot-sums"])
+def test_powers_are_read_once_while_the_plans_robots_stand_still_and_again_once_one_moves(scenario, chatter_channel, heard):
+    # r1 listens to A, committed, standing still. Ticks 0-9: r2 drives with its radio off and
+    # sends nothing, so no reading depends on where it is: r1's powers are computed once and
+    # read once, with the noise of all ten ticks. Ticks 10-19: r2 chatters as it drives, in
+    # A's first slot; on a channel nobody hears (isolated packets) nothing changes, but next
+    # to A's channel, with leak, r1's slot sums depend on where r2 is: powers and readings
+    # every tick. Tick 20: r2 stops and falls silent; at 25 r1's new report (the same channel)
+    # starts it driving: tick 25 is read from the block, where r1 still is, then every tick
+    # afresh. A twin world that makes everything afresh each tick gives the same inboxes.
+    def script(tick):
+        out = reports((MOTION.speed_mps, 1.0) if tick < 20 else (0.0, 0.0))
+        for beacon in "ABC":
+            out[beacon] = dataclasses.replace(out[beacon], tick=tick, until=FOREVER)
+        until = 9 if tick < 10 else 19 if tick < 20 else 29
+        out["r1"] = Report("r1", tick, channel=1, until=until, command=(0.5, 0.0) if tick >= 25 else (0.0, 0.0))
+        chatter = (Burst(chatter_channel, (0,), "chatter"),) if 10 <= tick < 20 else ()
+        out["r2"] = dataclasses.replace(out["r2"], tick=tick, bursts=chatter, until=until)
+        return out
+
+    powered, read = [], []
+    real_powers, real_read = world_module.received_powers, world_module.read_powers
+
+    def powers(*args):
+        powered.append(kept_world.tick)
+        return real_powers(*args)
+
+    def reading(model, powers, normals):
+        read.append((kept_world.tick, len(normals)))  # the ticks of noise read at once
+        return real_read(model, powers, normals)
+
+    kept_world, fresh_world = World(scenario), World(scenario)
+    r2_start = r2_pose(kept_world)
+    for tick in range(30):
+        reports_now = script(tick)
+        with mock.patch("swarm.world.received_powers", side_effect=powers), mock.patch("swarm.world.read_powers", side_effect=reading):
+            kept = kept_world.step(reports_now)
+        assert_same_inboxes(kept, step_afresh(fresh_world, reports_now), tick)
+        assert [(source.sender, source.count) for source in kept["r1"].sources] == [("A", 10)]
+    assert not np.array_equal(r2_pose(kept_world)[:2], r2_start[:2])
+    # Every standing stretch is read to its end at once; a moving robot's, tick by tick.
+    expected = [(0, 10), *([(t, 1) for t in range(10, 20)] if heard else [(10, 10)]), (20, 10), *[(t, 1) for t in range(26, 30)]]
+    assert read == expected and powered == [t for t, _ in expected]
 
 
 def test_inboxes_follow_sir_losses_that_come_and_go_within_one_plan():
