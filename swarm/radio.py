@@ -17,6 +17,7 @@ in the model's own unit (linear for Webots, dBm for log-distance) and turned int
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -305,9 +306,7 @@ def plan_deliveries(channels: Channels, tx: Transmissions, rx: Receivers, tick: 
                             np.zeros(0, dtype=np.uint64), True, reusable)
 
     # Which robot gets which packet (before loss): tuned to its channel, not its own, in range.
-    # ``hears`` (listening, not the sender) also gates the power a packet adds to a reading.
-    hears = (rx.channel >= 0)[:, None] & (np.arange(n_robots)[:, None] != tx.sender)
-    delta = np.abs(rx.channel[:, None] - tx.channel)
+    hears, delta = _hearing(tx, rx)
     wanted = (delta == 0) & hears
     if channels.max_range_m < np.inf:  # an unlimited range needs no centre distances
         wanted &= pairwise_distances(rx.centre, tx.position) <= channels.max_range_m
@@ -337,20 +336,97 @@ def plan_deliveries(channels: Channels, tx: Transmissions, rx: Receivers, tick: 
     else:
         noise_state = rssi.state(tx.sender_key[entry_packet], rx.robot_key[entry_robot], rx.index[entry_row])
 
+    pairs = (robot_idx, packet_idx, offset, per_pair, entry_pair, entry_row, entry_packet, entry_slot, noise_state)
+    return _plan_of(channels, tx, rx, pairs, reusable, (hears, delta))
+
+
+def _hearing(tx: Transmissions, rx: Receivers) -> tuple[np.ndarray, np.ndarray]:
+    """``hears`` (the robot listens and is not the packet's sender: it gates the power a packet
+    adds to a reading) and ``delta`` (how many channels apart robot and packet are), (N, T)."""
+    hears = (rx.channel >= 0)[:, None] & (np.arange(len(rx.channel))[:, None] != tx.sender)
+    return hears, np.abs(rx.channel[:, None] - tx.channel)
+
+
+def _plan_of(channels: Channels, tx: Transmissions, rx: Receivers, pairs: tuple, reusable: bool,
+             hearing: tuple[np.ndarray, np.ndarray] | None = None) -> DeliveryPlan:
+    """The plan of ``pairs`` (its fields from ``robot`` to ``noise_state``), with what the slot
+    sums need unless the packets are isolated; ``hearing`` is :func:`_hearing`, if known."""
     # With no leak, a slot's total at a receiver holds only the packets on its robot's channel;
     # when no two packets share a slot and a channel that is the delivered packet alone, every
     # other term of the slot sum being an exact 0.0 (zero coupling times a finite power), so
     # ``total = 0.0 + P = P`` bit for bit. Then only the delivered entries' powers are needed:
     # no receivers x packets power matrix and no per-row sort.
     if channels.adjacent_leak == 0.0 and _no_shared_slot(tx.slot, tx.channel):
-        return DeliveryPlan(robot_idx, packet_idx, offset, per_pair, entry_pair, entry_row, entry_packet, entry_slot,
-                            noise_state, True, reusable)
+        return DeliveryPlan(*pairs, True, reusable)
     # Coupling 1 on channel, adjacent_leak one channel away, 0 beyond, and 0 where the robot
     # does not hear the packet at all.
+    hears, delta = _hearing(tx, rx) if hearing is None else hearing
     coupling = np.array([1.0, channels.adjacent_leak, 0.0])[np.minimum(delta, 2)] * hears
     slot_rank, n_slots = _slot_ranks(tx.slot)
-    return DeliveryPlan(robot_idx, packet_idx, offset, per_pair, entry_pair, entry_row, entry_packet, entry_slot,
-                        noise_state, False, reusable, coupling, slot_rank, n_slots)
+    return DeliveryPlan(*pairs, False, reusable, coupling, slot_rank, n_slots)
+
+
+class DeliveryPlanner:
+    """Delivery plans for one set of packets on air while robots tune in and out.
+
+    A reusable plan is made of each listening robot's share, pair after pair: the packets on
+    its channel but its own, with its readings' rows and noise keys. A share depends on the
+    robot and its channel alone, so the planner keeps every share it makes, and a plan makes
+    only those of robots tuned to a channel for the first time: agents that listen to the
+    beacons in turn find theirs made. Its first plan is made whole and shared out only when a
+    second is asked for: packets that change every tick (chatter) cost no more than fresh
+    plans. A planner holds for the packets' senders, channels and slots and the receivers it
+    first plans for; its caller makes a new one when those change (receivers' channels and
+    everyone's positions and powers may). A plan that is not reusable
+    (:class:`DeliveryPlan`) is made afresh by :func:`plan_deliveries`.
+    """
+
+    def __init__(self, channels: Channels, rssi: Stream, loss: Stream) -> None:
+        self.channels, self.rssi, self.loss = channels, rssi, loss
+        self._reusable = channels.loss_probability == 0.0 and not channels.max_range_m < np.inf
+        # (robot, channel) -> packet, per_pair, entry_row, entry_packet, entry_slot, noise_state
+        self._shares: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}
+        self._first: tuple[DeliveryPlan, np.ndarray] | None = None  # and its channels: not shared out yet
+
+    def plan(self, tx: Transmissions, rx: Receivers, tick: int) -> DeliveryPlan:
+        """:func:`plan_deliveries` ``(channels, tx, rx, tick, rssi, loss)``, bit for bit."""
+        if not self._reusable or len(tx.channel) == 0 or (not self._shares and self._first is None):
+            plan = plan_deliveries(self.channels, tx, rx, tick, self.rssi, self.loss)
+            if self._reusable:
+                self._first = (plan, rx.channel)
+            return plan
+        if self._first is not None:
+            plan, tuned = self._first
+            self._keep(plan, _listening(tuned))
+            self._first = None
+        listening = _listening(rx.channel)
+        if not listening:
+            return plan_deliveries(self.channels, tx, rx, tick, self.rssi, self.loss)
+        new = [(robot, channel) for robot, channel in listening if (robot, channel) not in self._shares]
+        if new:
+            robots = [robot for robot, _ in new]
+            tuned = np.full_like(rx.channel, -1)
+            tuned[robots] = rx.channel[robots]
+            self._keep(plan_deliveries(self.channels, tx, dataclasses.replace(rx, channel=tuned), tick, self.rssi, self.loss), new)
+        shares = [self._shares[key] for key in listening]
+        packet, per_pair, entry_row, entry_packet, entry_slot, noise_state = (np.concatenate(column) for column in zip(*shares))
+        robot = np.repeat(np.array([robot for robot, _ in listening]), [len(share[0]) for share in shares])
+        offset = np.zeros(len(packet) + 1, dtype=np.intp)
+        np.cumsum(per_pair, out=offset[1:])
+        entry_pair = np.repeat(np.arange(len(packet)), per_pair)
+        pairs = (robot, packet, offset, per_pair, entry_pair, entry_row, entry_packet, entry_slot, noise_state)
+        return _plan_of(self.channels, tx, rx, pairs, True)
+
+    def _keep(self, plan: DeliveryPlan, keys: list[tuple[int, int]]) -> None:
+        """Keep the shares of ``plan``'s listening robots, ``keys`` ``(robot, channel)``."""
+        # Its pairs come sorted by robot: each robot's are one run, and so are their entries.
+        robots = [robot for robot, _ in keys]
+        first = np.searchsorted(plan.robot, robots, "left").tolist()
+        last = np.searchsorted(plan.robot, robots, "right").tolist()
+        for key, a, b in zip(keys, first, last):
+            e, f = int(plan.offset[a]), int(plan.offset[b])
+            self._shares[key] = (plan.packet[a:b], plan.per_pair[a:b], plan.entry_row[e:f], plan.entry_packet[e:f],
+                                 plan.entry_slot[e:f], plan.noise_state[e:f])
 
 
 def read_deliveries(
@@ -435,6 +511,11 @@ def read_powers(model: RadioModel, powers: ReceivedPowers, normals: np.ndarray) 
     if powers.kept is not None:
         normals = normals[..., powers.kept]
     return Deliveries(powers.robot, powers.packet, model.measure(powers.total, normals), powers.offset)
+
+
+def _listening(channel: np.ndarray) -> list[tuple[int, int]]:
+    """``(robot, channel)`` of every robot tuned to a channel."""
+    return [(robot, tuned) for robot, tuned in enumerate(channel.tolist()) if tuned >= 0]
 
 
 def _no_shared_slot(slot: np.ndarray, channel: np.ndarray) -> bool:

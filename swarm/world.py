@@ -38,10 +38,10 @@ from .messages import Burst, Inbox, Report, Source
 from .radio import (
     Deliveries,
     DeliveryPlan,
+    DeliveryPlanner,
     ReceivedPowers,
     Receivers,
     Transmissions,
-    plan_deliveries,
     read_powers,
     received_powers,
 )
@@ -124,6 +124,8 @@ class World:
         self._air: _OnAir | None = None
         self._plan: DeliveryPlan | None = None
         self._planned_for: _OnAir | None = None
+        self._planner: DeliveryPlanner | None = None
+        self._planner_for: Transmissions | None = None  # the packets on air it plans for
         self._involved = np.zeros(len(self.ids), dtype=bool)
         self._noise: tuple[int, np.ndarray] | None = None  # (first tick, draws per tick and entry)
         self._powers: ReceivedPowers | None = None
@@ -164,7 +166,9 @@ class World:
         air = self._on_air(reports)
         plan = self._plan
         if plan is None or not plan.reusable or self._planned_for is not air:
-            plan = self._plan = plan_deliveries(self.rules, self._transmissions_now(air), air.rx, tick, self._rssi, self._loss)
+            if self._planner_for is not air.tx:
+                self._planner, self._planner_for = DeliveryPlanner(self.rules, self._rssi, self._loss), air.tx
+            plan = self._plan = self._planner.plan(self._transmissions_now(air), air.rx, tick)
             self._planned_for, self._noise, self._powers, self._read = air, None, None, None
             # The robots whose poses the plan's powers depend on: its receivers, and the senders
             # of the packets that reach a reading (only the delivered ones, when isolated).

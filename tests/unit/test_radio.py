@@ -421,6 +421,63 @@ def test_powers_read_with_a_block_of_ticks_noise_give_each_ticks_own_readings_bi
             a.tobytes() for a in (alone.robot, alone.packet, alone.offset, alone.readings)]
 
 
+def plans_equal(a, b) -> bool:
+    """Every field of two DeliveryPlans the same, arrays bit for bit and of the same dtype."""
+    for field in dataclasses.fields(radio.DeliveryPlan):
+        x, y = getattr(a, field.name), getattr(b, field.name)
+        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            if not (isinstance(x, np.ndarray) and isinstance(y, np.ndarray) and x.dtype == y.dtype and x.shape == y.shape
+                    and x.tobytes() == y.tobytes()):
+                return False
+        elif x != y:
+            return False
+    return True
+
+
+@settings(max_examples=200)
+@given(busy_ticks(), st.lists(st.lists(st.sampled_from([-1, 1, 2, 3]), min_size=3, max_size=3), min_size=1, max_size=6),
+       st.booleans())
+def test_a_planner_gives_the_fresh_plan_bit_for_bit_as_robots_tune_in_and_out(tick_data, tunings, robots_send):
+    # A planner keeps each robot's share of a plan per channel and makes a plan of the shares:
+    # whatever the robots tune to, in whatever order, its plan must be plan_deliveries' own
+    # (with loss, it is: the planner makes such plans afresh).
+    rows, robots, rules, _, tick = tick_data
+    rx = receivers(robots)
+    if robots_send:  # robot senders, with the link states World hands over
+        rows = [(robots[i % len(robots)][0][:3], ch, slot, power, i % len(robots), robots[i % len(robots)][3])
+                for i, (_, ch, slot, power, _, _) in enumerate(rows)]
+        rx = dataclasses.replace(rx, link_state=RSSI.state(rx.robot_key[:, None], rx.robot_key[None, :]))
+    tx = transmissions(rows)
+    planner = radio.DeliveryPlanner(rules, RSSI, LOSS)
+    for tuning in tunings:
+        tuned = dataclasses.replace(rx, channel=np.array(tuning[:len(robots)], dtype=np.int64))
+        assert plans_equal(planner.plan(tx, tuned, tick), radio.plan_deliveries(rules, tx, tuned, tick, RSSI, LOSS))
+
+
+def test_a_planner_makes_each_robots_share_once_per_channel():
+    # Three robots listen to three beacons in turn: the first plan is made whole (and shared
+    # out for the second), and once each robot has heard each beacon no plan needs a share
+    # made, however often they go round.
+    beacons = [((4.0 * k, 0.0, 0.0), k + 1, slot, 1.0, -1, f"beacon{k}") for k in range(3) for slot in range(4)]
+    robots = [((1.0 + k, 2.0, 0.0, 0.0), enhanced_layout(), 1, f"r{k}") for k in range(3)]
+    tx, rx = transmissions(beacons), receivers(robots)
+    planner = radio.DeliveryPlanner(Channels(), RSSI, LOSS)
+    made = []
+    real = radio.plan_deliveries
+
+    def counted(*args):
+        made.append(args[2].channel.tolist())  # the receivers it plans for: those with new shares
+        return real(*args)
+
+    with mock.patch("swarm.radio.plan_deliveries", side_effect=counted):
+        for turn in range(7):
+            tuned = dataclasses.replace(rx, channel=np.array([1 + (k + turn) % 3 for k in range(3)], dtype=np.int64))
+            plan = planner.plan(tx, tuned, turn)
+            assert plans_equal(plan, real(Channels(), tx, tuned, turn, RSSI, LOSS))
+            assert len(plan.robot) == 3 * 4
+    assert made == [[1, 2, 3], [2, 3, 1], [3, 1, 2]]
+
+
 @pytest.mark.parametrize(("rules", "reusable"), [
     (Channels(), True), (Channels(adjacent_leak=0.2, sir_threshold_db=3.0), True),
     (Channels(loss_probability=0.1), False), (Channels(max_range_m=5.0), False),

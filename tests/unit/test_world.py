@@ -12,7 +12,7 @@ import pytest
 from swarm import world as world_module
 from swarm.config import load_scenario
 from swarm.messages import FOREVER, Burst, Report
-from swarm.radio import DeliveryPlan, plan_deliveries
+from swarm.radio import DeliveryPlan, DeliveryPlanner
 from swarm.world import World
 
 SCENARIO = load_scenario(overrides=["radio.adjacent_leak=0.1"])
@@ -38,7 +38,8 @@ def step_afresh(world, reports):
     """``world.step`` with nothing kept from the tick before (what was on air, the plan, the
     noise drawn ahead, the powers and readings, the inboxes' runs): the reference a world that
     keeps them must match."""
-    world._air = world._plan = world._planned_for = world._noise = world._powers = world._read = world._runs = None
+    world._air = world._plan = world._planned_for = world._planner = world._planner_for = None
+    world._noise = world._powers = world._read = world._runs = None
     return world.step(reports)
 
 
@@ -119,9 +120,11 @@ def test_a_kept_delivery_plan_gives_the_readings_of_a_fresh_one_and_is_remade_on
 
     planned, drawn = [], []
 
-    def counted(*args):
-        planned.append(args[3])  # the tick
-        return plan_deliveries(*args)
+    real_plan = DeliveryPlanner.plan
+
+    def counted(planner, tx, rx, tick):
+        planned.append(tick)
+        return real_plan(planner, tx, rx, tick)
 
     real_noise = DeliveryPlan.noise
 
@@ -136,7 +139,7 @@ def test_a_kept_delivery_plan_gives_the_readings_of_a_fresh_one_and_is_remade_on
         if tick == 8:
             kept_world.rejoin("r2"), fresh_world.rejoin("r2")
         reports_now = script(tick)  # r2's report of tick 7 too, when it is gone: ignored
-        with mock.patch("swarm.world.plan_deliveries", side_effect=counted), mock.patch.object(DeliveryPlan, "noise", noise):
+        with mock.patch.object(DeliveryPlanner, "plan", counted), mock.patch.object(DeliveryPlan, "noise", noise):
             kept = kept_world.step(reports_now)
         assert_same_inboxes(kept, step_afresh(fresh_world, reports_now), tick)
     assert np.array_equal(kept_world.poses, fresh_world.poses)
