@@ -299,7 +299,7 @@ def plan_deliveries(channels: Channels, tx: Transmissions, rx: Receivers, tick: 
     random or out of range."""
     n_tx = len(tx.channel)
     n_robots = len(rx.channel)
-    reusable = channels.loss_probability == 0.0 and not channels.max_range_m < np.inf
+    reusable = _reusable_plans(channels)
     if n_tx == 0 or n_robots == 0:
         empty = np.zeros(0, dtype=np.intp)
         return DeliveryPlan(empty, empty, np.zeros(1, dtype=np.intp), empty, empty, empty, empty, empty,
@@ -338,6 +338,12 @@ def plan_deliveries(channels: Channels, tx: Transmissions, rx: Receivers, tick: 
 
     pairs = (robot_idx, packet_idx, offset, per_pair, entry_pair, entry_row, entry_packet, entry_slot, noise_state)
     return _plan_of(channels, tx, rx, pairs, reusable, (hears, delta))
+
+
+def _reusable_plans(channels: Channels) -> bool:
+    """Whether plans under ``channels`` hold for every tick and pose: no packet can be lost at
+    random or out of range (:attr:`DeliveryPlan.reusable`)."""
+    return channels.loss_probability == 0.0 and not channels.max_range_m < np.inf
 
 
 def _hearing(tx: Transmissions, rx: Receivers) -> tuple[np.ndarray, np.ndarray]:
@@ -383,7 +389,7 @@ class DeliveryPlanner:
 
     def __init__(self, channels: Channels, rssi: Stream, loss: Stream) -> None:
         self.channels, self.rssi, self.loss = channels, rssi, loss
-        self._reusable = channels.loss_probability == 0.0 and not channels.max_range_m < np.inf
+        self._reusable = _reusable_plans(channels)
         # (robot, channel) -> packet, per_pair, entry_row, entry_packet, entry_slot, noise_state
         self._shares: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}
         self._first: tuple[DeliveryPlan, np.ndarray] | None = None  # and its channels: not shared out yet

@@ -14,8 +14,9 @@ no report can take a pose, and the packets sent from it, to inf or NaN.
 
 A tick is mostly the last one again: beacons serve the same burst, agents stand still and
 listen to one beacon for ``K`` packets and say so (``Report.until``). So the world keeps what
-the reports put on air while every one sends the same bursts (and, while every one tunes the
-same channel, the delivery plan, :func:`~swarm.radio.plan_deliveries`, when no packet can be
+the reports put on air while every one sends the same bursts, with a
+:class:`~swarm.radio.DeliveryPlanner` that keeps each robot's share of a plan per channel;
+while every one also tunes the same channel, the delivery plan itself (when no packet can be
 lost at random or out of range), the noise of the ticks every report commits to, drawn in one
 block, and the inboxes' runs. The plan's powers (:func:`~swarm.radio.received_powers`) hold
 while none of the robots sending or receiving in it moves: while every one of them is told to
@@ -195,7 +196,8 @@ class World:
 
     def _on_air(self, reports: Mapping[str, Report]) -> "_OnAir":
         """What the live robots' reports put on air this tick: the last tick's while every one
-        tunes the same channel and sends the same bursts (a commitment, a beacon serving)."""
+        tunes the same channel and sends the same bursts (a commitment, a beacon serving); a
+        new one with the last tick's packets while they only tune other channels."""
         current = tuple(map(reports.get, self.ids))
         if self._gone:
             current = tuple(None if i in self._gone else r for i, r in enumerate(current))

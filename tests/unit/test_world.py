@@ -39,7 +39,7 @@ def step_afresh(world, reports):
     noise drawn ahead, the powers and readings, the inboxes' runs): the reference a world that
     keeps them must match."""
     world._air = world._plan = world._planned_for = world._planner = world._planner_for = None
-    world._noise = world._powers = world._read = world._runs = None
+    world._noise = world._powers = world._read = world._runs = world._runs_for = None
     return world.step(reports)
 
 
