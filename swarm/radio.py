@@ -320,9 +320,7 @@ def plan_deliveries(channels: Channels, tx: Transmissions, rx: Receivers, tick: 
     rx_count = np.bincount(rx.owner, minlength=n_robots)
     rx_start = np.cumsum(rx_count) - rx_count
     per_pair = rx_count[robot_idx]
-    offset = np.zeros(len(robot_idx) + 1, dtype=np.intp)
-    np.cumsum(per_pair, out=offset[1:])
-    entry_pair = np.repeat(np.arange(len(robot_idx)), per_pair)
+    offset, entry_pair = _laid_out(per_pair)
     entry_row = np.repeat(rx_start[robot_idx] - offset[:-1], per_pair) + np.arange(offset[-1])
     entry_packet = packet_idx[entry_pair]
     entry_slot = tx.slot[entry_packet]
@@ -338,6 +336,14 @@ def plan_deliveries(channels: Channels, tx: Transmissions, rx: Receivers, tick: 
 
     pairs = (robot_idx, packet_idx, offset, per_pair, entry_pair, entry_row, entry_packet, entry_slot, noise_state)
     return _plan_of(channels, tx, rx, pairs, reusable, (hears, delta))
+
+
+def _laid_out(per_pair: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where each pair's entries start, (D + 1,), and each entry's pair, (E,), for pairs of
+    ``per_pair`` entries each, laid out pair after pair."""
+    offset = np.zeros(len(per_pair) + 1, dtype=np.intp)
+    np.cumsum(per_pair, out=offset[1:])
+    return offset, np.repeat(np.arange(len(per_pair)), per_pair)
 
 
 def _reusable_plans(channels: Channels) -> bool:
@@ -417,9 +423,7 @@ class DeliveryPlanner:
         shares = [self._shares[key] for key in listening]
         packet, per_pair, entry_row, entry_packet, entry_slot, noise_state = (np.concatenate(column) for column in zip(*shares))
         robot = np.repeat(np.array([robot for robot, _ in listening]), [len(share[0]) for share in shares])
-        offset = np.zeros(len(packet) + 1, dtype=np.intp)
-        np.cumsum(per_pair, out=offset[1:])
-        entry_pair = np.repeat(np.arange(len(packet)), per_pair)
+        offset, entry_pair = _laid_out(per_pair)
         pairs = (robot, packet, offset, per_pair, entry_pair, entry_row, entry_packet, entry_slot, noise_state)
         return _plan_of(self.channels, tx, rx, pairs, True)
 
@@ -505,7 +509,7 @@ def received_powers(model: RadioModel, channels: Channels, plan: DeliveryPlan, t
         keep = ~(sir_db < channels.sir_threshold_db)  # i == 0 gives +inf (or nan for s == 0)
         if not keep.all():  # else the plan's own pairs: a caller may know them (World does)
             kept = keep[plan.entry_pair]
-            offset = np.concatenate([[0], np.cumsum(plan.per_pair[keep])])
+            offset = _laid_out(plan.per_pair[keep])[0]
             return ReceivedPowers(robot_idx[keep], packet_idx[keep], offset, total[kept], kept)
     return ReceivedPowers(robot_idx, packet_idx, offset, total, None)
 
