@@ -2,7 +2,7 @@
 
 Per tick ``k``: publish the truth of tick ``k``, send every live robot its Inbox, wait until
 every live robot's report for ``k`` (and the bursts it announced) is in, then
-:meth:`swarm.world.World.step` computes the deliveries and motion. A robot whose last report
+:meth:`swarm.core.world.World.step` computes the deliveries and motion. A robot whose last report
 committed to the same actions up to a later tick (``Report.until``) is not asked before then:
 its inboxes are kept and sent in one batch when its answer is due, which is what lets many
 robot processes keep up (a beacon answers once, an agent once per averaging or per segment). Membership comes from
@@ -20,15 +20,15 @@ from collections import deque
 from dataclasses import dataclass, field
 
 
-from swarm import codec
-from swarm.bus import Bus, BusConfig, open_bus
-from swarm.config import Scenario
-from swarm.evaluate import LatencyHistogram
-from swarm.keys import Keys, KeyExprError
-from swarm.messages import Burst, Inbox, Report
-from swarm.process import Mailbox, Rejections, setup_logging, stop_on_signals
-from swarm.protocol import robot_spec
-from swarm.world import World
+from swarm.wire import codec
+from swarm.wire.bus import Bus, BusConfig, open_bus
+from swarm.core.scenario import Scenario
+from swarm.core.evaluate import LatencyHistogram
+from swarm.wire.keys import Keys, KeyExprError
+from swarm.core.messages import Burst, Inbox, Report
+from swarm.runtime.process import Mailbox, Rejections, setup_logging, stop_on_signals
+from swarm.core.programs import robot_spec
+from swarm.core.world import World
 
 EXIT_OK, EXIT_START_TIMEOUT, EXIT_BUS, EXIT_SIGNAL = 0, 2, 6, 0
 #: Publish a progress status at most this often (seconds of wall time).
@@ -88,7 +88,7 @@ class Medium:
         self.alive_services: set[str] = set()
         self.agents = {r.id for r in scenario.robots if r.role == "agent"}
         #: Who may send as each beacon role: its scenario robot, then whom the agents elect when
-        #: it is lost (swarm.protocol: the live agent with the smallest id, surveyed runs only).
+        #: it is lost (swarm.core.programs: the live agent with the smallest id, surveyed runs only).
         self.beacon_holders: dict[str, str | None] = {r.role[-1]: r.id for r in scenario.robots if r.role != "agent"}
         self.roles = [r.role for r in scenario.robots]
         self.done: set[str] = set()

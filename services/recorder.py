@@ -15,7 +15,7 @@ timelines, ``sim_time`` (seconds of simulated time) and ``tick``. Entity paths:
 ``/world/robots/<id>/error``                LineStrips3D, truth to estimate, at each fix
 ``/world/robots/<id>/uncertainty``          Ellipsoids3D, 2-sigma ellipse (fixes with covariance)
 ``/fixes/<id>``                             AnyValues, every fix (failed ones too) as float64,
-                                            the fields of :class:`~swarm.evaluate.FixRecord`
+                                            the fields of :class:`~swarm.core.evaluate.FixRecord`
                                             (see :data:`FIX_FIELDS`); the row's ``tick`` is
                                             the fix's tick. ``swarm report`` rebuilds from it
 ``/metrics/error/<id>``                     Scalars, position error of each fix, metres
@@ -49,12 +49,20 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from swarm import codec
-from swarm.bus import BusConfig, open_bus
-from swarm.evaluate import FixRecord, FixScorer
-from swarm.keys import KeyExprError, Keys
-from swarm.messages import END_STATES, RADIO_OFF, Inbox
-from swarm.process import STOP_GRACE_S, Mailbox, Rejections, arm_watchdog, die_with_parent, setup_logging, stop_on_signals
+from swarm.wire import codec
+from swarm.wire.bus import BusConfig, open_bus
+from swarm.core.evaluate import FixRecord, FixScorer
+from swarm.wire.keys import KeyExprError, Keys
+from swarm.core.messages import END_STATES, RADIO_OFF, Inbox
+from swarm.runtime.process import (
+    STOP_GRACE_S,
+    Mailbox,
+    Rejections,
+    arm_watchdog,
+    die_with_parent,
+    setup_logging,
+    stop_on_signals,
+)
 
 APP_ID = "rssi-swarm"
 #: After the file is final, a recorder streaming to a viewer waits at most this long to exit.

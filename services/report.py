@@ -2,12 +2,12 @@
 
 The recorder logs every fix on ``/fixes/<robot>`` as float64 AnyValues (``FIX_FIELDS`` in
 :mod:`services.recorder`) and each beacon's exact position on ``/world/beacons/<id>``, so the
-report rebuilds the run's :class:`~swarm.evaluate.FixRecord` list exactly as the launcher's
+report rebuilds the run's :class:`~swarm.core.evaluate.FixRecord` list exactly as the launcher's
 summary holds it:
 
 - :func:`load_fixes` gives the records, sorted by ``(tick, robot)`` like ``summary["fixes"]``;
-- the per-robot table is :func:`swarm.evaluate.per_robot_table` of them, printed with
-  :func:`swarm.evaluate.format_table`, the table ``swarm launch`` prints;
+- the per-robot table is :func:`swarm.core.evaluate.per_robot_table` of them, printed with
+  :func:`swarm.core.evaluate.format_table`, the table ``swarm launch`` prints;
 - ``--json PATH`` writes ``{"record", "run_id", "per_robot", "fixes"}``, ``fixes`` in the
   summary's format (``FixRecord.to_dict()``);
 - ``--png PATH`` draws one figure of :data:`PNG_SIZE_PX` pixels (matplotlib, Agg backend, the
@@ -25,10 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm.evaluate import FixRecord, format_table, per_robot_table
-from swarm.process import writable_output
+from swarm.core.evaluate import FixRecord, format_table, per_robot_table
+from swarm.runtime.process import writable_output
 
-from .recorder import Session, read_session
+from services.recorder import Session, read_session
 
 #: The figure: ``FIGURE_IN`` inches at ``FIGURE_DPI`` dots per inch, so 1500 x 500 pixels.
 FIGURE_IN = (15.0, 5.0)

@@ -3,8 +3,8 @@ zenohd exists on PyPI). Stops cleanly on SIGINT/SIGTERM."""
 
 from __future__ import annotations
 
-from swarm.bus import BusConfig, run_router
-from swarm.process import Mailbox, setup_logging, stop_on_signals
+from swarm.wire.bus import BusConfig, run_router
+from swarm.runtime.process import Mailbox, setup_logging, stop_on_signals
 
 
 def serve_router(config: BusConfig) -> int:

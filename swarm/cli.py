@@ -20,9 +20,9 @@ import sys
 import threading
 from pathlib import Path
 
-from .bus import DEFAULT_ENDPOINT, BusConfig
-from .config import ScenarioError, load_scenario
-from .process import EXIT_INCOMPLETE, EXIT_OK, EXIT_USAGE, OutputPathError, output_path
+from swarm.wire.bus import DEFAULT_ENDPOINT, BusConfig
+from swarm.core.scenario import ScenarioError, load_scenario
+from swarm.runtime.process import EXIT_INCOMPLETE, EXIT_OK, EXIT_USAGE, OutputPathError, output_path
 
 
 def _pace(text: str) -> float:
@@ -69,7 +69,7 @@ def _router_config(args, listen: tuple[str, ...]) -> BusConfig:
     acl = None if args.acl is None else Path(args.acl).read_text()
     user = password = None
     if getattr(args, "credentials", None):
-        from .security import read_credentials  # only secured runs pay for its imports
+        from swarm.runtime.security import read_credentials  # only secured runs pay for its imports
 
         creds = read_credentials(args.credentials)
         user, password = creds.user, creds.password
@@ -93,7 +93,7 @@ def _split_connect(args) -> tuple[tuple[str, ...], list[str]]:
 def _bus_config(args) -> BusConfig:
     user = password = None
     if args.credentials:
-        from .security import read_credentials  # only secured runs pay for its imports
+        from swarm.runtime.security import read_credentials  # only secured runs pay for its imports
 
         creds = read_credentials(args.credentials)
         user, password = creds.user, creds.password
@@ -189,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--hosts links one router per host: it needs --transport router")
     try:
         if args.command == "launch":
-            from .launcher import launch, spawn_viewer
+            from services.launcher import launch, spawn_viewer
 
             viewer_url = args.connect_viewer
             if args.viewer and viewer_url is None:
@@ -213,11 +213,11 @@ def main(argv: list[str] | None = None) -> int:
                 bus_config = _bus_config(args)
             return run_medium(scenario, args.run, bus_config, wait_for, args.realtime, args.start_timeout)
         if args.command == "robot":
-            from .node import run_robot
+            from services.robot import run_robot
 
             return run_robot(args.run, args.id, _bus_config(args))
         if args.command == "spawner":
-            from .spawner import serve_spawner
+            from services.spawner import serve_spawner
 
             return serve_spawner()
         if args.command == "recorder":
@@ -240,8 +240,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _batch(args) -> int:
-    from .evaluate import format_table, per_robot_table
-    from .sim import run_batch
+    from swarm.core.evaluate import format_table, per_robot_table
+    from swarm.core.sim import run_batch
 
     scenario = load_scenario(args.scenario, args.overrides)
     result = run_batch(scenario)

@@ -22,8 +22,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from .evaluate import FixRecord
-from .launcher import Launcher
+from swarm.core.evaluate import FixRecord
+from services.launcher import Launcher
 
 
 class SwarmRun:

@@ -26,7 +26,7 @@ Methods and their bounds (planar: heights known, every estimator run with ``plan
 
 - ``paper``: the closed form (robot-only information; it estimates z from a square root, so
   its fix leaves the plane; ``rmse_m`` is 3-D, ``rmse_xy_m`` horizontal);
-- ``ml``: maximum likelihood, robot-only (:mod:`swarm.estimators.ml`);
+- ``ml``: maximum likelihood, robot-only (:mod:`swarm.core.estimators.ml`);
 - ``surveyed``: maximum likelihood with the beacons' true global coordinates
   (``BeaconObservation.coordinates``), known-beacon information.
 
@@ -46,7 +46,7 @@ beacon find no lower minimum; the likelihood-ratio statistic of the six beacon c
 ``2 (L(truth) - L(fit))``, follows chi2(6) (mean 6.0-6.1, 0.8-0.9 % of fixes above its 99 %
 quantile at sigma 0.1-0.3; 9.3 for the 12 x fix of the unit tests); maximizing the exact likelihood of the mean
 readings instead changes the RMSE by 0.1 % (paired, 12,000 fixes at sigma 0.3). The tails come
-from the frame map (:mod:`swarm.estimators.ml`, "Accuracy"): far from A and B the fix is
+from the frame map (:mod:`swarm.core.estimators.ml`, "Accuracy"): far from A and B the fix is
 strongly nonlinear in the angle they subtend, so the first-order CRLB is loose there. On the
 arena's poses (seed 0), at sigma 0.1 / 0.2 / 0.3:
 
@@ -115,11 +115,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarm.crlb import crlb
-from swarm.estimators import BeaconObservation, Measurement, get_estimator
-from swarm.geometry import beacon_frame, enhanced_layout, receiver_positions
-from swarm.process import output_path
-from swarm.radio import LogDistanceModel, WebotsModel
+from swarm.core.crlb import crlb
+from swarm.core.estimators import BeaconObservation, Measurement, get_estimator
+from swarm.core.geometry import beacon_frame, enhanced_layout, receiver_positions
+from swarm.runtime.process import output_path
+from swarm.core.radio import LogDistanceModel, WebotsModel
 
 #: Beacons A, B, C (metres); A at the origin, B on +x, C on the +y side: the global frame.
 TRIANGLE = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [2.0, 3.464, 0.0]])

@@ -11,7 +11,7 @@ per tick and a part per reception by a least-squares fit over the Ns (:func:`tic
 the fixed part is what a small swarm's few receptions cannot spread.
 
 Inside the same ticks it also times the world's arithmetic on its own
-(:func:`swarm.radio.received_powers` and :func:`swarm.radio.read_powers`: distances, powers and
+(:func:`swarm.core.radio.received_powers` and :func:`swarm.core.radio.read_powers`: distances, powers and
 readings over the delivered entries) without the bookkeeping around it (packets, plans, noise
 draws, inboxes). How far that part's cost per reception spans over the Ns bounds how flat any
 tick made of the same numpy calls can be.
@@ -31,11 +31,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from swarm import world as world_module  # noqa: E402
-from swarm.config import parse_scenario  # noqa: E402
-from swarm.messages import FOREVER, Burst, Report  # noqa: E402
-from swarm.process import output_path  # noqa: E402
-from swarm.world import World  # noqa: E402
+from swarm.core import world as world_module  # noqa: E402
+from swarm.core.scenario import parse_scenario  # noqa: E402
+from swarm.core.messages import FOREVER, Burst, Report  # noqa: E402
+from swarm.runtime.process import output_path  # noqa: E402
+from swarm.core.world import World  # noqa: E402
 
 DEFAULT_NS = (8, 16, 32, 64, 128, 256, 512, 1024)
 #: Ticks an agent listens to one beacon: K = 100 packets at 10 per tick.

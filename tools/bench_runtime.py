@@ -34,12 +34,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from swarm import codec  # noqa: E402
-from swarm.bus import Bus, BusConfig  # noqa: E402
-from swarm.keys import Keys  # noqa: E402
-from swarm.launcher import Launcher, free_port  # noqa: E402
-from swarm.messages import Inbox, Report  # noqa: E402
-from swarm.process import Mailbox, output_path  # noqa: E402
+from swarm.wire import codec  # noqa: E402
+from swarm.wire.bus import Bus, BusConfig  # noqa: E402
+from swarm.wire.keys import Keys  # noqa: E402
+from services.launcher import Launcher, free_port  # noqa: E402
+from swarm.core.messages import Inbox, Report  # noqa: E402
+from swarm.runtime.process import Mailbox, output_path  # noqa: E402
 
 DEFAULT_NS = (8, 16, 32, 64, 128)
 QUICK_NS = (8, 16)

@@ -40,12 +40,12 @@ from functools import lru_cache
 
 import numpy as np
 
-from swarm.config import BEACON_ROLE_NAMES, Scenario, load_scenario, signal_model
-from swarm.crlb import crlb
-from swarm.evaluate import FixRecord
-from swarm.geometry import beacon_frame
-from swarm.process import output_path
-from swarm.sim import run_batch
+from swarm.core.scenario import BEACON_ROLE_NAMES, Scenario, load_scenario, signal_model
+from swarm.core.crlb import crlb
+from swarm.core.evaluate import FixRecord
+from swarm.core.geometry import beacon_frame
+from swarm.runtime.process import output_path
+from swarm.core.sim import run_batch
 
 NOISE_SCENARIO = "paper-noise"
 DISTANCE_SCENARIO = "paper-distance"

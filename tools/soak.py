@@ -22,8 +22,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench_runtime import rss_mib, scenario_toml  # noqa: E402
-from swarm.launcher import Launcher  # noqa: E402
-from swarm.process import EXIT_INCOMPLETE, output_path  # noqa: E402
+from services.launcher import Launcher  # noqa: E402
+from swarm.runtime.process import EXIT_INCOMPLETE, output_path  # noqa: E402
 
 #: RSS may grow by at most this fraction (plus a MiB of slack) between start and end to count as flat.
 FLAT = 0.05

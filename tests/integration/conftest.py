@@ -1,6 +1,6 @@
 import pytest
 
-from swarm.bus import Bus, BusConfig
+from swarm.wire.bus import Bus, BusConfig
 
 pytestmark = pytest.mark.integration
 

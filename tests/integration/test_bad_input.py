@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 from services.recorder import read_session
-from swarm import codec
-from swarm.config import load_scenario
-from swarm.keys import Keys
-from swarm.estimators import Fix
-from swarm.messages import Burst, Inbox, PoseReport, Report, Source
-from swarm.sim import run_batch
+from swarm.wire import codec
+from swarm.core.scenario import load_scenario
+from swarm.wire.keys import Keys
+from swarm.core.estimators import Fix
+from swarm.core.messages import Burst, Inbox, PoseReport, Report, Source
+from swarm.core.sim import run_batch
 
 pytestmark = pytest.mark.integration
 

@@ -110,7 +110,7 @@ def test_a_dead_recorder_is_reported_and_the_swarm_goes_on(swarm_launch):
 
 
 def test_a_bad_scenario_exits_2_naming_the_key_and_starts_nothing(tmp_path):
-    from swarm.config import scenario_text
+    from swarm.core.scenario import scenario_text
 
     bad = tmp_path / "bad.toml"
     bad.write_text(scenario_text("demo").replace("sigma = 0.1", "sigma = -0.1"))
@@ -133,8 +133,8 @@ def test_a_router_restart_within_the_grace_period_is_survived_and_changes_nothin
     assert not [e for e in summary["events"] if e["kind"] == "robot-lost"]
     assert not summary["rejections"]  # what was sent again was recognised as such
     # Nobody was dropped, so the run is exactly the batch simulator's.
-    from swarm.config import load_scenario
-    from swarm.sim import run_batch
+    from swarm.core.scenario import load_scenario
+    from swarm.core.sim import run_batch
 
     batch = run_batch(load_scenario(overrides=overrides))
     key = lambda f: (f["tick"], f["robot"])  # noqa: E731

@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 
 from services.recorder import read_session
-from swarm import codec
-from swarm.bus import intersects
-from swarm.config import load_scenario
-from swarm.keys import Keys
-from swarm.launcher import Launcher
-from swarm.sim import run_batch
+from swarm.wire import codec
+from swarm.wire.bus import intersects
+from swarm.core.scenario import load_scenario
+from swarm.wire.keys import Keys
+from services.launcher import Launcher
+from swarm.core.sim import run_batch
 
 pytestmark = pytest.mark.integration
 
@@ -150,7 +150,7 @@ def test_a_listener_that_cannot_bind_is_named_at_once(tmp_path, monkeypatch, tra
     # find out only from its Bus's 60 s connect timeout.
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))  # bound, not listening: nothing answers a connect there
-        monkeypatch.setattr("swarm.launcher.free_port", lambda: taken.getsockname()[1])
+        monkeypatch.setattr("services.launcher.free_port", lambda: taken.getsockname()[1])
         launcher = Launcher(None, (), tmp_path / "s.rrd", transport=transport, log_dir=tmp_path / "logs")
         try:
             with pytest.raises(RuntimeError, match=f"{'router' if transport == 'router' else 'medium'} exited with code"):

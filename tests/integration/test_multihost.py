@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import pytest
 
-from swarm.config import load_scenario
-from swarm.sim import run_batch
+from swarm.core.scenario import load_scenario
+from swarm.core.sim import run_batch
 from swarm.testing import launched
 
 pytestmark = pytest.mark.integration

@@ -10,8 +10,8 @@ import pytest
 
 from services.recorder import read_session
 from services.report import PNG_SIZE_PX
-from swarm.config import load_scenario
-from swarm.evaluate import format_table
+from swarm.core.scenario import load_scenario
+from swarm.core.evaluate import format_table
 
 pytestmark = pytest.mark.integration
 

@@ -5,13 +5,13 @@ import time
 
 import pytest
 
-from swarm import codec
-from swarm.bus import Bus, BusConfig, BusError
-from swarm.config import load_scenario
-from swarm.keys import Keys
-from swarm.messages import Burst, Report
-from swarm.security import read_credentials
-from swarm.sim import run_batch
+from swarm.wire import codec
+from swarm.wire.bus import Bus, BusConfig, BusError
+from swarm.core.scenario import load_scenario
+from swarm.wire.keys import Keys
+from swarm.core.messages import Burst, Report
+from swarm.runtime.security import read_credentials
+from swarm.core.sim import run_batch
 
 pytestmark = pytest.mark.integration
 

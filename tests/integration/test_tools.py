@@ -8,13 +8,10 @@ from __future__ import annotations
 
 import io
 import json
-import sys
-from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "unit"))
-from tool_loader import load_tool  # noqa: E402
+from helpers.tools import load_tool
 
 bench_runtime = load_tool("bench_runtime")
 soak = load_tool("soak")

@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[2]
 SOURCES = sorted(p for d in ("swarm", "services", "tools") for p in (ROOT / d).rglob("*.py"))
 
 #: third-party module -> the only project module allowed to import it
-OWNERS = {"zenoh": "swarm/bus.py", "msgpack": "swarm/codec.py", "rerun": "services/recorder.py"}
+OWNERS = {"zenoh": "swarm/wire/bus.py", "msgpack": "swarm/wire/codec.py", "rerun": "services/recorder.py"}
 
 
 def imported_roots(path: Path) -> set[str]:
@@ -40,7 +40,7 @@ def test_each_boundary_library_is_imported_by_one_module(module):
 def robot_import_closure() -> set[str]:
     """``sys.modules`` of the spawner before its first fork (``swarm spawner``): what every robot
     forked from it carries."""
-    code = ("import json, sys; import swarm.cli; from swarm.spawner import preload; preload();"
+    code = ("import json, sys; import swarm.cli; from services.spawner import preload; preload();"
             "print(json.dumps(sorted(sys.modules)))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
     return set(json.loads(out.stdout))
@@ -48,21 +48,21 @@ def robot_import_closure() -> set[str]:
 
 def test_a_robot_process_imports_no_recorder_no_openssl_and_no_unused_localizer():
     modules = robot_import_closure()
-    assert {"swarm.node", "swarm.protocol", "swarm.spawner", "swarm.estimators.paper"} <= modules
+    assert {"services.robot", "swarm.core.programs", "services.spawner", "swarm.core.estimators.paper"} <= modules
     forbidden = {
         "rerun", "services.recorder",  # only the recorder logs
         "_hashlib", "ssl",  # OpenSSL
         "tempfile", "shutil", "subprocess",  # importlib.resources, security's key generation
-        "swarm.security", "swarm.launcher", "swarm.sim", "swarm.crlb",
-        "swarm.estimators.ml", "swarm.estimators.surveyed",  # loaded on first use (paper: the default)
+        "swarm.runtime.security", "services.launcher", "swarm.core.sim", "swarm.core.crlb",
+        "swarm.core.estimators.ml", "swarm.core.estimators.surveyed",  # loaded on first use (paper: the default)
     }
     assert modules & forbidden == set()
 
 
 def test_the_localizer_a_scenario_names_is_loaded_on_first_use():
     code = (
-        "import sys; from swarm.estimators import get_estimator; get_estimator('paper');"
-        "print(sorted(m for m in sys.modules if m.startswith('swarm.estimators.')))"
+        "import sys; from swarm.core.estimators import get_estimator; get_estimator('paper');"
+        "print(sorted(m for m in sys.modules if m.startswith('swarm.core.estimators.')))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
-    assert out.stdout.strip() == "['swarm.estimators.base', 'swarm.estimators.paper']"
+    assert out.stdout.strip() == "['swarm.core.estimators.base', 'swarm.core.estimators.paper']"
