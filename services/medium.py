@@ -20,6 +20,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 
+from swarm.runtime.exits import ExitCode
 from swarm.wire import codec
 from swarm.wire.bus import Bus, BusConfig, open_bus
 from swarm.core.scenario import Scenario
@@ -30,7 +31,6 @@ from swarm.runtime.process import Mailbox, Rejections, setup_logging, stop_on_si
 from swarm.core.programs import robot_spec
 from swarm.core.world import World
 
-EXIT_OK, EXIT_START_TIMEOUT, EXIT_BUS, EXIT_SIGNAL = 0, 2, 6, 0
 #: Publish a progress status at most this often (seconds of wall time).
 STATUS_INTERVAL_S = 0.25
 #: Publish the truth every this many ticks (and at every tick with a fix, and the last one).
@@ -361,7 +361,7 @@ class Medium:
     def run(self, start_timeout_s: float) -> int:
         self.declare()
         if not self.wait_for_members(start_timeout_s):
-            return EXIT_OK if self.stopping else EXIT_START_TIMEOUT
+            return ExitCode.OK if self.stopping else ExitCode.START_TIMEOUT
         self.event("start", "medium", f"{len(self.world.ids)} robots, seed {self.scenario.seed}")
         self.status("running")
         inboxes = self.world.initial_inboxes()
@@ -447,7 +447,7 @@ class Medium:
             item = self.mailbox.take(0.5)
             if item is not None:
                 self.handle(item)
-        return EXIT_OK
+        return ExitCode.OK
 
     def _finishing(self, tick: int) -> bool:
         """Whether the run ends with ``tick``: every live agent done, or ``max_ticks``."""
@@ -485,7 +485,7 @@ def run_medium(
     """Run the medium of ``scenario`` for run ``run``; returns the exit code."""
     bus = open_bus(bus_config, setup_logging("medium"))
     if bus is None:
-        return EXIT_BUS
+        return ExitCode.BUS
     with bus:
         medium = Medium(scenario, run, bus, wait_for, realtime)
         stop_on_signals(medium.mailbox)

@@ -49,6 +49,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from swarm.runtime.exits import ExitCode
 from swarm.wire import codec
 from swarm.wire.bus import BusConfig, open_bus
 from swarm.core.evaluate import FixRecord, FixScorer
@@ -67,7 +68,6 @@ from swarm.runtime.process import (
 APP_ID = "rssi-swarm"
 #: After the file is final, a recorder streaming to a viewer waits at most this long to exit.
 VIEWER_GRACE_S = 1.0
-EXIT_OK, EXIT_BUS = 0, 6
 ARROW_M = 0.3
 #: Keep every this many ticks of a robot's path in its trail, and that many points at most.
 TRAIL_EVERY = 5
@@ -384,7 +384,7 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
     recorder = Recorder(streams if viewer_urls else rec, dt_s, rssi_robot)
     bus = open_bus(bus_config, log)
     if bus is None:
-        return EXIT_BUS
+        return ExitCode.BUS
     rejections = Rejections(log)
     signalled_at = None  # a signal arms the watchdog: the finalize must end before it fires
     try:
@@ -488,8 +488,8 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
             log.warning("stopped by a signal: %s left without its footer; `rerun rrd optimize` adds it", output)
     log.info("wrote %s (%d fixes)", output, sum(recorder.scorer.counts.values()))
     if viewer_urls:
-        arm_watchdog(VIEWER_GRACE_S, code=EXIT_OK)  # the file is final: leave even if a viewer lingers
-    return EXIT_OK
+        arm_watchdog(VIEWER_GRACE_S, code=ExitCode.OK)  # the file is final: leave even if a viewer lingers
+    return ExitCode.OK
 
 
 class Session:

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from swarm.runtime.exits import ExitCode
 from swarm.core.evaluate import FixRecord, format_table, per_robot_table
 from swarm.runtime.process import writable_output
 
@@ -35,7 +36,6 @@ FIGURE_IN = (15.0, 5.0)
 FIGURE_DPI = 100
 PNG_SIZE_PX = (int(FIGURE_IN[0] * FIGURE_DPI), int(FIGURE_IN[1] * FIGURE_DPI))
 
-EXIT_OK, EXIT_FAILED = 0, 1
 
 
 class ReportError(Exception):
@@ -211,4 +211,4 @@ def report(record: str | Path, json_path: str | Path | None = None, png_path: st
         Path(json_path).write_text(json.dumps(document, indent=2) + "\n")
     if png_path is not None:
         plot(records, load_beacons(session), png_path, title=f"run {rid}: {record.name}")
-    return EXIT_OK
+    return ExitCode.OK

@@ -14,13 +14,13 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 
+from swarm.runtime.exits import ExitCode
 from swarm.wire import codec
 from swarm.wire.bus import Bus, BusConfig, open_bus
 from swarm.wire.keys import Keys
 from swarm.runtime.process import Mailbox, Rejections, setup_logging, stop_on_signals
 from swarm.core.programs import make_program
 
-EXIT_OK, EXIT_NO_SPEC, EXIT_MEDIUM_LOST, EXIT_BUS, EXIT_PROGRAM_FAILED = 0, 4, 5, 6, 7
 #: How long a robot waits for a medium it lost sight of before it stops, seconds.
 MEDIUM_GRACE_S = 10.0
 #: Seconds between spec queries that reached no queryable (see fetch_spec).
@@ -75,21 +75,21 @@ def run_robot(
     rejections = Rejections(log)
     bus = open_bus(bus_config, log)
     if bus is None:
-        return EXIT_BUS
+        return ExitCode.BUS
     with bus:
         bus.watch_liveliness(keys.alive("service", "medium"), lambda _k, alive: mailbox.post("medium", alive))
         problem = wait_for_medium(mailbox, spec_timeout_s)
         if problem:
             log.error("%s", problem)
-            return EXIT_NO_SPEC
+            return ExitCode.NO_SPEC
         try:
             spec = fetch_spec(bus, keys, robot_id)
         except codec.CodecError as exc:
             log.error("the medium's spec is unreadable: %s", exc)
-            return EXIT_NO_SPEC
+            return ExitCode.NO_SPEC
         if spec is None:
             log.error("the medium has no spec for %r", robot_id)
-            return EXIT_NO_SPEC
+            return ExitCode.NO_SPEC
         program = make_program(spec)
         expected_tick = [0]
         outbox = Outbox()
@@ -209,14 +209,14 @@ def serve(log, mailbox: Mailbox, rejections: Rejections, medium_grace_s: float, 
         item = mailbox.take(timeout_s=0.5)
         if medium_lost_at is not None and time.monotonic() - medium_lost_at > medium_grace_s:
             log.error("the medium has been gone for %.0f s; stopping", medium_grace_s)
-            return EXIT_MEDIUM_LOST
+            return ExitCode.MEDIUM_LOST
         if item is None:
             continue
         kind = item[0]
         if kind == "signal":
-            return EXIT_OK
+            return ExitCode.OK
         if kind == "crash":
-            return EXIT_PROGRAM_FAILED
+            return ExitCode.PROGRAM_FAILED
         if kind == "medium":
             # Its token also goes when only the link to it does: wait for it to come back.
             if not item[1] and medium_lost_at is None:
@@ -230,6 +230,6 @@ def serve(log, mailbox: Mailbox, rejections: Rejections, medium_grace_s: float, 
         if kind == "control":
             try:
                 if codec.decode_control(item[1]) == "shutdown":
-                    return EXIT_OK
+                    return ExitCode.OK
             except codec.CodecError as exc:
                 rejections.reject(exc.reason, str(exc))

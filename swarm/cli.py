@@ -22,7 +22,8 @@ from pathlib import Path
 
 from swarm.wire.bus import DEFAULT_ENDPOINT, BusConfig
 from swarm.core.scenario import ScenarioError, load_scenario
-from swarm.runtime.process import EXIT_INCOMPLETE, EXIT_OK, EXIT_USAGE, OutputPathError, output_path
+from swarm.runtime.exits import ExitCode
+from swarm.runtime.process import OutputPathError, output_path
 
 
 def _pace(text: str) -> float:
@@ -235,8 +236,8 @@ def main(argv: list[str] | None = None) -> int:
                 return 1
     except (ScenarioError, OutputPathError) as exc:
         print(f"swarm: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    return EXIT_USAGE
+        return ExitCode.USAGE
+    return ExitCode.USAGE
 
 
 def _batch(args) -> int:
@@ -250,7 +251,7 @@ def _batch(args) -> int:
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"seed": scenario.seed, "ticks": result.ticks, "fixes": [r.to_dict() for r in result.fixes]}, f, indent=2)
-    return EXIT_OK if result.completed else EXIT_INCOMPLETE  # as swarm launch
+    return ExitCode.OK if result.completed else ExitCode.INCOMPLETE  # as swarm launch
 
 
 if __name__ == "__main__":

@@ -23,7 +23,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench_runtime import rss_mib, scenario_toml  # noqa: E402
 from services.launcher import Launcher  # noqa: E402
-from swarm.runtime.process import EXIT_INCOMPLETE, output_path  # noqa: E402
+from swarm.runtime.exits import ExitCode  # noqa: E402
+from swarm.runtime.process import output_path  # noqa: E402
 
 #: RSS may grow by at most this fraction (plus a MiB of slack) between start and end to count as flat.
 FLAT = 0.05
@@ -89,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
           f"memory {MEMORY_VERDICT[result['memory_flat']]}; {'no tick lost' if result['no_tick_lost'] else 'TICKS LOST'}")
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2))
-    ran_out = result["ended"] and result["state"] == "incomplete" and result["exit_code"] == EXIT_INCOMPLETE
+    ran_out = result["ended"] and result["state"] == "incomplete" and result["exit_code"] == ExitCode.INCOMPLETE
     return 0 if result["memory_flat"] is not False and result["no_tick_lost"] and ran_out else 1
 
 

@@ -36,10 +36,6 @@ from swarm.core.scenario import Scenario, ScenarioError, load_scenario
 from swarm.core.evaluate import FixRecord, FixScorer, format_table, per_robot_table
 from swarm.wire.keys import Keys, KeyExprError
 from swarm.runtime.process import (
-    EXIT_FAILED,
-    EXIT_INCOMPLETE,
-    EXIT_INTERRUPTED,
-    EXIT_OK,
     STOP_GRACE_S,
     Mailbox,
     Rejections,
@@ -47,6 +43,7 @@ from swarm.runtime.process import (
     writable_output,
 )
 from services.launcher.hosts import load_hosts
+from swarm.runtime.exits import ExitCode
 from swarm.core.messages import END_STATES
 from swarm.runtime.security import make_tls, read_credentials, write_run_security
 
@@ -493,8 +490,8 @@ class Launcher:
             spawner.close()
         self.poll(0.0)
         if self.crashed or self.progress.state not in ("finished", "incomplete"):
-            return EXIT_FAILED
-        return EXIT_INCOMPLETE if self.progress.state == "incomplete" else EXIT_OK
+            return ExitCode.FAILED
+        return ExitCode.INCOMPLETE if self.progress.state == "incomplete" else ExitCode.OK
 
     def _stop_group(self, group: list[Child], terminate: bool = False, grace: float = EXIT_GRACE_S) -> None:
         """Let ``group`` exit on the shutdown message (or SIGTERM it at once with ``terminate``),
@@ -644,7 +641,7 @@ def launch(
         raise KeyboardInterrupt
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    code = EXIT_FAILED
+    code = ExitCode.FAILED
     try:
         n = len(launcher.scenario.robots)
         launcher.start(announce=lambda: print(
@@ -681,7 +678,7 @@ def launch(
         pid, log = (child.process.pid, child.log_path) if child else (None, launcher.log_dir / f"{crash['name']}.log")
         print(f"swarm: {crash['kind']} {crash['name']} (pid {pid}) exited with code {crash['exit_code']}; log: {log}", file=out)
     if interrupted:
-        return EXIT_INTERRUPTED
+        return ExitCode.INTERRUPTED
     return code
 
 

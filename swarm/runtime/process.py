@@ -17,10 +17,8 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-#: Exit codes of ``swarm launch`` and ``swarm batch``: done; a process died; bad usage (a
-#: scenario, an option or an output path; nothing ran); ``max_ticks`` came before every agent
-#: was done; stopped by a signal.
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INCOMPLETE, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+from swarm.runtime.exits import ExitCode
+
 #: After a stop is requested, a process that has not exited within this many seconds is ended.
 STOP_GRACE_S = 4.0
 #: A rejection kind is logged at most once per this many seconds.
@@ -89,7 +87,7 @@ def stop_on_signals(mailbox: Mailbox) -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
-def arm_watchdog(grace_s: float = STOP_GRACE_S, code: int = 3) -> None:
+def arm_watchdog(grace_s: float = STOP_GRACE_S, code: int = ExitCode.WATCHDOG) -> None:
     """End the process ``grace_s`` seconds from now, whatever it is doing then.
 
     A stopping process may hang in a library (undeclaring with its router gone); this makes

@@ -66,3 +66,103 @@ def test_the_localizer_a_scenario_names_is_loaded_on_first_use():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
     assert out.stdout.strip() == "['swarm.core.estimators.base', 'swarm.core.estimators.paper']"
+
+
+# --- the architecture: a pure core, no cycles, small units -------------------------------------
+
+PACKAGE_SOURCES = sorted(p for d in ("swarm", "services") for p in (ROOT / d).rglob("*.py"))
+CORE = ROOT / "swarm" / "core"
+#: What the pure core may import besides itself: numpy and the standard library's pure parts.
+CORE_FORBIDDEN = {"zenoh", "msgpack", "rerun", "subprocess", "socket", "threading", "multiprocessing",
+                  "asyncio", "signal", "services"}
+
+
+def module_of(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def project_imports(path: Path) -> set[str]:
+    """The project modules ``path`` imports, at any depth of its code (lazy imports count)."""
+    tree = ast.parse(path.read_text(), str(path))
+    package = module_of(path) if path.name == "__init__.py" else module_of(path).rpartition(".")[0]
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                module = ".".join(base + ([node.module] if node.module else []))
+            else:
+                module = node.module or ""
+            found.add(module)
+            found |= {f"{module}.{alias.name}" for alias in node.names}
+    known = {module_of(p) for p in PACKAGE_SOURCES}
+    return {m for m in found if m in known} - {module_of(path)}
+
+
+def test_the_core_imports_no_transport_no_recorder_no_processes():
+    for path in sorted(CORE.rglob("*.py")):
+        roots = imported_roots(path)
+        assert roots & CORE_FORBIDDEN == set(), path.relative_to(ROOT)
+        outside = {m for m in project_imports(path) if not m.startswith("swarm.core")}
+        assert outside == set(), path.relative_to(ROOT)
+
+
+def test_no_import_cycles_among_the_project_modules():
+    graph = {module_of(p): project_imports(p) for p in PACKAGE_SOURCES}
+    # A package's __init__ is imported with each of its modules: that edge is not a cycle.
+    for module in graph:
+        graph[module] = {m for m in graph[module] if not module.startswith(m + ".")}
+    visiting, done, cycles = set(), set(), []
+
+    def visit(module: str, trail: list[str]) -> None:
+        visiting.add(module)
+        for target in sorted(graph.get(module, ())):
+            if target in visiting:
+                cycles.append(trail[trail.index(target):] + [target])
+            elif target not in done:
+                visit(target, trail + [target])
+        visiting.discard(module)
+        done.add(module)
+
+    for module in sorted(graph):
+        if module not in done:
+            visit(module, [module])
+    assert cycles == []
+
+
+MAX_CLASS_LINES, MAX_FUNCTION_LINES = 300, 80
+
+
+def test_no_class_over_300_lines_and_no_function_over_80():
+    too_long = []
+    for path in PACKAGE_SOURCES:
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            limit = {ast.ClassDef: MAX_CLASS_LINES, ast.FunctionDef: MAX_FUNCTION_LINES}.get(type(node))
+            if limit and node.end_lineno - node.lineno + 1 > limit:
+                too_long.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name}")
+    assert too_long == []
+
+
+def test_exit_codes_are_defined_once():
+    from swarm.runtime.exits import ExitCode
+
+    assert len({int(code) for code in ExitCode}) == len(ExitCode)
+    elsewhere = []
+    for path in PACKAGE_SOURCES:
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            targets = node.targets if isinstance(node, ast.Assign) else []
+            names = [n.id for t in targets for n in ast.walk(t) if isinstance(n, ast.Name)]
+            elsewhere += [f"{path.relative_to(ROOT)}: {n}" for n in names if n.startswith("EXIT_") and not n.endswith("_S")]
+    assert elsewhere == []
+
+
+def test_no_file_refers_to_a_file_outside_the_project():
+    outside = ("DESIGN.md", "library-facts", "../shared")
+    files = [p for d in ("swarm", "services", "tools", "tests", "docs", "configs") for p in (ROOT / d).rglob("*")
+             if p.is_file() and p.suffix in {".py", ".md", ".toml"}] + [ROOT / "README.md", ROOT / "pyproject.toml"]
+    hits = [f"{p.relative_to(ROOT)}: {word}" for p in files if p != Path(__file__)
+            for word in outside if word in p.read_text()]
+    assert hits == []
