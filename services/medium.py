@@ -1,13 +1,13 @@
 """The radio-medium service: owns ground truth and the sim clock, runs the lockstep ticks.
 
 Per tick ``k``: publish the truth of tick ``k``, send every live robot its Inbox, wait until
-every live robot's report for ``k`` (and the bursts it announced) is in, then
-:meth:`swarm.core.world.World.step` computes the deliveries and motion. A robot whose last report
-committed to the same actions up to a later tick (``Report.until``) is not asked before then:
+every live robot's reply for ``k`` (and the bursts it announced) is in, then
+:meth:`swarm.core.world.World.step` computes the deliveries and motion. A robot whose last reply
+committed to the same actions up to a later tick (``Reply.until``) is not asked before then:
 its inboxes are kept and sent in one batch when its answer is due, which is what lets many
 robot processes keep up (a beacon answers once, an agent once per averaging or per segment). Membership comes from
 liveliness tokens: a robot whose token goes (killed, or hung past its lease) is dropped and the
-run goes on. The run ends when every live agent reports done (or at ``max_ticks``); the medium
+run goes on. The run ends when every live agent replies done (or at ``max_ticks``); the medium
 then announces ``finished`` (``incomplete`` at ``max_ticks`` with agents not done) and serves
 until the launcher's shutdown.
 """
@@ -26,7 +26,7 @@ from swarm.wire.bus import Bus, BusConfig, open_bus
 from swarm.core.scenario import Scenario
 from swarm.core.evaluate import LatencyHistogram
 from swarm.wire.keys import Keys, KeyExprError
-from swarm.core.messages import Burst, Inbox, Report
+from swarm.core.messages import Burst, Inbox, Reply
 from swarm.runtime.process import Mailbox, Rejections, setup_logging, stop_on_signals
 from swarm.core.programs import robot_spec
 from swarm.core.world import World
@@ -45,29 +45,29 @@ RESEND_BATCHES = 16
 
 @dataclass
 class _TickAnswers:
-    """Reports and bursts received for one tick, per robot."""
+    """Replies and bursts received for one tick, per robot."""
 
-    reports: dict[str, tuple[Report, int]] = field(default_factory=dict)
+    replies: dict[str, tuple[Reply, int]] = field(default_factory=dict)
     bursts: dict[str, dict[int, Burst]] = field(default_factory=dict)
     completed: set[str] = field(default_factory=set)
 
     def update(self, robot: str) -> bool:
-        """Note that ``robot`` may now be complete (its report and every burst it announced are
+        """Note that ``robot`` may now be complete (its reply and every burst it announced are
         in); returns whether it is."""
-        entry = self.reports.get(robot)
-        # Only bursts numbered below the count the report announced fill it (others are dropped).
+        entry = self.replies.get(robot)
+        # Only bursts numbered below the count the reply announced fill it (others are dropped).
         if entry is not None and sum(1 for i in self.bursts.get(robot, {}) if i < entry[1]) >= entry[1]:
             self.completed.add(robot)
             return True
         return False
 
-    def report(self, robot: str) -> Report:
-        report, n = self.reports[robot]
+    def reply(self, robot: str) -> Reply:
+        reply, n = self.replies[robot]
         bursts = self.bursts.get(robot, {})
-        return Report(
-            robot=report.robot, tick=report.tick, channel=report.channel,
+        return Reply(
+            robot=reply.robot, tick=reply.tick, channel=reply.channel,
             bursts=tuple(bursts[i] for i in sorted(bursts) if i < n),
-            command=report.command, fixes=report.fixes, done=report.done, until=report.until,
+            command=reply.command, fixes=reply.fixes, done=reply.done, until=reply.until,
         )
 
 
@@ -95,12 +95,12 @@ class Medium:
         self.fixes: dict[str, int] = {rid: 0 for rid in self.agents}
         self.lost: set[str] = set()
         self.answers: dict[int, _TickAnswers] = {}
-        # Commitments (Report.until): a robot's last fresh report stands until commit_until, so
+        # Commitments (Reply.until): a robot's last fresh reply stands until commit_until, so
         # it answers only when that runs out, and gets the inboxes in between in one batch.
-        self.standing: dict[str, Report] = {}
+        self.standing: dict[str, Reply] = {}
         self.commit_until: dict[str, int] = {}
         self.pending: dict[str, list[Inbox]] = {}
-        self.needed: set[str] = set()  # robots whose fresh report the current tick waits for
+        self.needed: set[str] = set()  # robots whose fresh reply the current tick waits for
         self.membership_changed_at: int | None = None
         self.ended = False  # the run is over: robots now leave because they were told to
         #: Robots whose token went less than ``grace_s`` ago, and since when.
@@ -119,8 +119,8 @@ class Medium:
     def declare(self) -> None:
         keys, post = self.keys, self.mailbox.post
         self.bus.serve(keys.spec("*"), self._serve_spec)
-        # Reports and bursts are filed on Zenoh's threads; the main thread wakes once per tick.
-        self.bus.subscribe(keys.report("*"), lambda k, p: self._answer(self._on_report, k, p))
+        # Replies and bursts are filed on Zenoh's threads; the main thread wakes once per tick.
+        self.bus.subscribe(keys.reply("*"), lambda k, p: self._answer(self._on_reply, k, p))
         self.bus.subscribe(keys.tx("*", "*"), lambda k, p: self._answer(self._on_burst, k, p))
         self.bus.subscribe(keys.control, lambda k, p: post("control", k, p))
         self.bus.watch_liveliness(keys.alive("*", "*"), lambda k, alive: post("alive", k, alive))
@@ -158,7 +158,7 @@ class Medium:
                 self._on_liveliness(item[1], item[2])
 
     def _answer(self, handler, key: str, payload: bytes) -> None:
-        """File a report or burst (on a Zenoh thread); wake the main thread when the tick is in."""
+        """File a reply or burst (on a Zenoh thread); wake the main thread when the tick is in."""
         with self._lock:
             robot = handler(key, payload)
             answers = self.answers.get(self.world.tick)
@@ -221,7 +221,7 @@ class Medium:
                 self.beacon_holders[role] = min(live_agents) if electing else None
         self.needed.discard(name)
         # Everyone hears of it in the next inbox and may change course: commitments end
-        # with this tick (applied once this tick's fresh reports are in).
+        # with this tick (applied once this tick's fresh replies are in).
         self.membership_changed_at = self.world.tick
         self.event("robot-lost", name, f"{name} left the swarm (liveliness token gone)")
 
@@ -267,22 +267,22 @@ class Medium:
             return False
         return True
 
-    def _on_report(self, key: str, payload: bytes) -> str | None:
-        """File a report; returns its robot, or None when it was rejected."""
+    def _on_reply(self, key: str, payload: bytes) -> str | None:
+        """File a reply; returns its robot, or None when it was rejected."""
         try:
-            report, n_bursts = codec.decode_report(payload)
+            reply, n_bursts = codec.decode_reply(payload)
         except codec.CodecError as exc:
-            self.rejections.reject(exc.reason, f"report on {key}: {exc}")
+            self.rejections.reject(exc.reason, f"reply on {key}: {exc}")
             return None
-        robot = self._sender(key, report.robot, "report")
-        if robot is None or not self._check_tick(report.tick, robot, "report"):
+        robot = self._sender(key, reply.robot, "reply")
+        if robot is None or not self._check_tick(reply.tick, robot, "reply"):
             return None
-        answers = self.answers.setdefault(report.tick, _TickAnswers())
-        if robot in answers.reports:
-            if answers.reports[robot][0] != report:  # the same one again is a resend, not an error
-                self.rejections.reject("duplicate", f"second report of {robot} for tick {report.tick}")
+        answers = self.answers.setdefault(reply.tick, _TickAnswers())
+        if robot in answers.replies:
+            if answers.replies[robot][0] != reply:  # the same one again is a resend, not an error
+                self.rejections.reject("duplicate", f"second reply of {robot} for tick {reply.tick}")
             return None
-        answers.reports[robot] = (report, n_bursts)
+        answers.replies[robot] = (reply, n_bursts)
         return robot
 
     def _on_burst(self, key: str, payload: bytes) -> str | None:
@@ -367,7 +367,7 @@ class Medium:
         inboxes = self.world.initial_inboxes()
         last_status = time.monotonic()
         wall_start = time.monotonic()
-        latencies = LatencyHistogram()  # per tick: first inbox sent -> last report in
+        latencies = LatencyHistogram()  # per tick: first inbox sent -> last reply in
         state, detail = "finished", ""
         while not self.stopping:
             tick = self.world.tick
@@ -389,23 +389,23 @@ class Medium:
                 break
             latencies.add(time.perf_counter() - sent)
             fixes_before = dict(self.fixes)
-            for rid, report in fresh.items():
-                self.standing[rid] = report
-                self.commit_until[rid] = report.standing_until
+            for rid, reply in fresh.items():
+                self.standing[rid] = reply
+                self.commit_until[rid] = reply.committed_until
                 self.unconfirmed.pop(rid, None)  # its answer says it has had everything so far
                 if rid in self.agents:
-                    self.fixes[rid] = report.fixes
-                    if report.done:
+                    self.fixes[rid] = reply.fixes
+                    if reply.done:
                         self.done.add(rid)
             with self._lock:
                 if self.membership_changed_at is not None:
                     for rid in self.commit_until:
                         self.commit_until[rid] = min(self.commit_until[rid], self.membership_changed_at)
                     self.membership_changed_at = None
-            reports = {rid: self.standing[rid] for rid in self.world.ids if rid in self.alive_robots}
+            replies = {rid: self.standing[rid] for rid in self.world.ids if rid in self.alive_robots}
             # Truth every TRUTH_EVERY ticks and at every tick a fix was made (fixes come with fresh
-            # reports), so every fix can be scored without flooding the recorder and launcher.
-            fixed = any(rid in self.agents and report.fixes > fixes_before.get(rid, 0) for rid, report in fresh.items())
+            # replies), so every fix can be scored without flooding the recorder and launcher.
+            fixed = any(rid in self.agents and reply.fixes > fixes_before.get(rid, 0) for rid, reply in fresh.items())
             if fixed or tick % TRUTH_EVERY == 0 or self._finishing(tick):
                 payload = codec.encode_truth(tick, self.world.ids, self.roles, self.world.truth())
                 self.bus.put(self.keys.truth, payload)
@@ -421,7 +421,7 @@ class Medium:
                 if not live_agents:
                     state = "aborted"  # nobody finished the job (or they were all told to stop)
                 break
-            inboxes = self.world.step(reports)
+            inboxes = self.world.step(replies)
             for robot, command in self.world.clamped:
                 self.rejections.reject("command", f"{robot} commanded (v, omega) = {command}: clamped to the scenario's limits")
             if self.realtime:
@@ -458,14 +458,14 @@ class Medium:
             return self.signalled
         return not self.hosts_router or not (self.alive_robots or self.alive_services - {"medium", "launcher"})
 
-    def _collect(self, tick: int) -> dict[str, Report] | None:
-        """Block until every robot due to answer ``tick`` did; its fresh reports (None when
+    def _collect(self, tick: int) -> dict[str, Reply] | None:
+        """Block until every robot due to answer ``tick`` did; its fresh replies (None when
         stopping)."""
         while not self.stopping:
             with self._lock:
                 answers = self.answers.setdefault(tick, _TickAnswers())
                 if self.needed <= answers.completed:
-                    return {rid: answers.report(rid) for rid in self.world.ids if rid in self.needed}
+                    return {rid: answers.reply(rid) for rid in self.world.ids if rid in self.needed}
             item = self.mailbox.take(0.5)
             if item is not None:
                 self.handle(item)

@@ -3,7 +3,7 @@
 It asks the medium for its :class:`RobotSpec`, then for every batch of inboxes on its rx key
 (one per tick it was asked, or the ticks it had committed to) steps the program through each,
 publishes any fix (``pose/<id>``) and events, checks the program kept its commitment, and
-answers the last tick with its bursts (``tx/<channel>/<id>``) and report (``report/<id>``).
+answers the last tick with its bursts (``tx/<channel>/<id>``) and reply (``reply/<id>``).
 It subscribes to nothing else but the run's control key and the medium's liveliness: ground
 truth never reaches it, by wiring.
 """
@@ -95,7 +95,7 @@ def run_robot(
         outbox = Outbox()
         batch_ends: deque[int] = deque(maxlen=RESEND_BATCHES)  # last ticks of recent batches
         held: dict[int, tuple] = {}  # batches that arrived ahead of a missing one, by first tick
-        standing: list = [None]  # its last report sent, whose commitment the medium relies on
+        standing: list = [None]  # its last reply sent, whose commitment the medium relies on
 
         def on_inbox(_key: str, payload: bytes) -> None:
             # Runs on Zenoh's thread: one tick's work without waking the main thread. A bug in
@@ -140,8 +140,8 @@ def run_robot(
             # sends no others, so a batch that claims more is no batch of the medium's.
             unanswered = inboxes if not answer else inboxes[:-1]
             promise = standing[0]
-            if unanswered and (promise is None or promise.standing_until < unanswered[-1].tick):
-                committed = "nothing" if promise is None else f"up to tick {promise.standing_until}"
+            if unanswered and (promise is None or promise.committed_until < unanswered[-1].tick):
+                committed = "nothing" if promise is None else f"up to tick {promise.committed_until}"
                 rejections.reject("uncommitted-tick", f"batch to run unanswered up to tick {unanswered[-1].tick}; it committed to {committed}")
                 return False
             return True
@@ -161,18 +161,18 @@ def run_robot(
                     log.info("%s: %s", event_kind, text)
                     bus.put(keys.event(robot_id), codec.encode_event(inbox.tick, event_kind, robot_id, text))
                 if inbox is not inboxes[-1] or not answer:
-                    # A tick it committed to: the medium already acted on its standing report.
+                    # A tick it committed to: the medium already acted on its standing reply.
                     promise = standing[0]
-                    if promise is None or promise.standing_until < inbox.tick or not step.report.acts_as(promise):
+                    if promise is None or promise.committed_until < inbox.tick or not step.reply.acts_as(promise):
                         raise RuntimeError(f"the program broke its commitment at tick {inbox.tick}")
                     continue
                 answer_out = [(keys.tx(burst.channel, robot_id), codec.encode_burst(robot_id, inbox.tick, seq, burst))
-                              for seq, burst in enumerate(step.report.bursts)]
-                answer_out.append((keys.report(robot_id), codec.encode_report(step.report)))
+                              for seq, burst in enumerate(step.reply.bursts)]
+                answer_out.append((keys.reply(robot_id), codec.encode_reply(step.reply)))
                 for key, data in answer_out:
                     bus.put(key, data)
                 outbox.answer = answer_out
-                standing[0] = step.report
+                standing[0] = step.reply
 
         bus.subscribe(keys.rx(robot_id), on_inbox)
         bus.subscribe(keys.control, lambda _k, p: mailbox.post("control", p))

@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from swarm.core import world as world_module  # noqa: E402
 from swarm.core.scenario import parse_scenario  # noqa: E402
-from swarm.core.messages import FOREVER, Burst, Report  # noqa: E402
+from swarm.core.messages import FOREVER, Burst, Reply  # noqa: E402
 from swarm.runtime.process import output_path  # noqa: E402
 from swarm.core.world import World  # noqa: E402
 
@@ -101,13 +101,13 @@ class Workload:
         self.reading = reading
         self.world = World(parse_scenario(scenario_data(n)))
         channels = {"A": 1, "B": 2, "C": 3}
-        self.beacons = {rid: Report(rid, 0, bursts=(Burst(channels[rid], tuple(range(10)), "beacon", rid),), until=FOREVER)
+        self.beacons = {rid: Reply(rid, 0, bursts=(Burst(channels[rid], tuple(range(10)), "beacon", rid),), until=FOREVER)
                         for rid in self.world.ids if rid in channels}
         self.agents = [(rid, i) for i, rid in enumerate(self.world.ids) if rid not in channels]
-        self._stretch, self._reports = -1, {}
+        self._stretch, self._replies = -1, {}
         began = time.perf_counter()
         for _ in range(WARMUP_TICKS):  # first calls pay for caches and lazy imports: not timed
-            inboxes = self.world.step(self.reports(self.world.tick))
+            inboxes = self.world.step(self.replies(self.world.tick))
         # Whole stretches, so every window pays its share of the new plans and noise blocks.
         stretches = WINDOW_S * WARMUP_TICKS / (time.perf_counter() - began) / LISTEN_TICKS
         self.window = LISTEN_TICKS * max(1, round(stretches))
@@ -115,16 +115,16 @@ class Workload:
         self.costs: list[float] = []  # seconds per tick, one per window
         self.reading_costs: list[float] = []  # of which in the arithmetic
 
-    def reports(self, tick: int) -> dict[str, Report]:
-        """Every robot's report at ``tick``: the agents' are new at each stretch, as the medium
+    def replies(self, tick: int) -> dict[str, Reply]:
+        """Every robot's reply at ``tick``: the agents' are new at each stretch, as the medium
         gets them; within one, the same."""
         stretch = tick // LISTEN_TICKS
         if stretch != self._stretch:
             first = stretch * LISTEN_TICKS
-            self._reports = {**self.beacons, **{
-                rid: Report(rid, first, channel=1 + (i + stretch) % 3, until=first + LISTEN_TICKS - 1) for rid, i in self.agents}}
+            self._replies = {**self.beacons, **{
+                rid: Reply(rid, first, channel=1 + (i + stretch) % 3, until=first + LISTEN_TICKS - 1) for rid, i in self.agents}}
             self._stretch = stretch
-        return self._reports
+        return self._replies
 
     @staticmethod
     def _readings(inboxes) -> int:
@@ -134,11 +134,11 @@ class Workload:
         # One stretch untimed first: the window measures this N's steady state, not the misses
         # in caches the previous N's window filled with its own arrays.
         for _ in range(LISTEN_TICKS):
-            self.world.step(self.reports(self.world.tick))
+            self.world.step(self.replies(self.world.tick))
         self.reading.seconds = 0.0
         start = time.perf_counter()
         for _ in range(self.window):
-            inboxes = self.world.step(self.reports(self.world.tick))
+            inboxes = self.world.step(self.replies(self.world.tick))
         self.costs.append((time.perf_counter() - start) / self.window)
         self.reading_costs.append(self.reading.seconds / self.window)
         if self._readings(inboxes) != self.per_tick:

@@ -4,13 +4,13 @@ For each N it measures, side by side in one run on this machine:
 
 - ``runtime``: the real swarm (3 beacons + N - 3 agents running the paper protocol, dt = 10 ms,
   recorder on) over ``--transport`` (default ``embedded``: the medium's session is the router);
-- ``null``: N processes that only answer the tick (decode the Inbox, encode a Report) over the
+- ``null``: N processes that only answer the tick (decode the Inbox, encode a Reply) over the
   same transport, driven by this process (with ``--transport router`` that is the naive one);
 - ``naive``: the same null swarm through a separate router process (one put per robot per tick),
   the baseline of notes/library-facts.md.
 
 Figures: ticks per second, real-time factor (sim seconds per wall second), tick latency p50/p99
-(inboxes sent -> every report in), CPU seconds per robot-tick, RSS per robot process, and for the
+(inboxes sent -> every reply in), CPU seconds per robot-tick, RSS per robot process, and for the
 runtime the start time (launch -> every process up), each robot's PSS (its share of pages it
 shares with the other robots: they are forked by one spawner, see swarm/spawner.py) and the
 medium's and the recorder's RSS; plus the ratios runtime/null and null/naive.
@@ -38,7 +38,7 @@ from swarm.wire import codec  # noqa: E402
 from swarm.wire.bus import Bus, BusConfig  # noqa: E402
 from swarm.wire.keys import Keys  # noqa: E402
 from services.launcher import Launcher, free_port  # noqa: E402
-from swarm.core.messages import Inbox, Report  # noqa: E402
+from swarm.core.messages import Inbox, Reply  # noqa: E402
 from swarm.runtime.process import Mailbox, output_path  # noqa: E402
 
 DEFAULT_NS = (8, 16, 32, 64, 128)
@@ -126,13 +126,13 @@ def measure_runtime(n: int, ticks: int, transport: str, workdir: Path) -> dict:
 
 
 def null_robot(run: str, robot: str, endpoint: str) -> int:
-    """A process that only answers the tick: decode the Inbox, send back a Report."""
+    """A process that only answers the tick: decode the Inbox, send back a Reply."""
     keys, mailbox = Keys(run), Mailbox()
     with Bus(BusConfig(connect=(endpoint,))) as bus:
 
         def answer(_key: str, payload: bytes) -> None:  # on Zenoh's thread, as the robot process does
             inbox = codec.decode_inbox(payload)
-            bus.put(keys.report(robot), codec.encode_report(Report(robot, inbox.tick)))
+            bus.put(keys.reply(robot), codec.encode_reply(Reply(robot, inbox.tick)))
 
         bus.subscribe(keys.rx(robot), answer)
         bus.subscribe(keys.control, lambda _k, _p: mailbox.post("stop"))
@@ -158,7 +158,7 @@ def measure_null(n: int, ticks: int, pattern: str, workdir: Path, transport: str
             config = BusConfig(connect=(), listen=(endpoint,), mode="router")
         with Bus(config) as bus:
             alive = set()
-            bus.subscribe(keys.report("*"), lambda _k, p: mailbox.post("report", p))
+            bus.subscribe(keys.reply("*"), lambda _k, p: mailbox.post("reply", p))
             bus.watch_liveliness(keys.alive("robot", "*"), lambda k, up: mailbox.post("alive", k, up))
             ids = [f"n{k}" for k in range(n)]
             for rid in ids:
@@ -184,7 +184,7 @@ def measure_null(n: int, ticks: int, pattern: str, workdir: Path, transport: str
                     item = mailbox.take(10.0)
                     if item is None:
                         raise RuntimeError(f"null swarm N={n}: tick {tick} not answered")
-                    if item[0] == "report":
+                    if item[0] == "reply":
                         answered += 1
                 latencies.append(time.perf_counter() - sent)
             wall = time.monotonic() - start

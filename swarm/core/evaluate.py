@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarm.core.messages import PoseReport
+from swarm.core.messages import PublishedFix
 
 
 @dataclass(frozen=True)
@@ -48,7 +48,7 @@ class FixRecord:
         }
 
 
-def score(pose: PoseReport, truth: np.ndarray, dt_s: float) -> FixRecord:
+def score(pose: PublishedFix, truth: np.ndarray, dt_s: float) -> FixRecord:
     """Compare a published fix with the robot's true global pose ``(x, y, z, heading)``."""
     fix = pose.fix
     truth = np.asarray(truth, dtype=float)
@@ -121,7 +121,7 @@ class FixScorer:
         self.counts: Counter[str] = Counter()
         self._truth: dict[int, dict[str, np.ndarray]] = {}
         self._ticks: deque[int] = deque()  # the ticks in _truth, oldest first
-        self._pending: list[PoseReport] = []
+        self._pending: list[PublishedFix] = []
         # (robot, fix index) of the fixes seen in the last ``history`` ticks, to score a fix sent
         # again (after a reconnection) once; in arrival order, so it can be pruned with the truth.
         self._known: set[tuple[str, int]] = set()
@@ -142,7 +142,7 @@ class FixScorer:
         self.unscorable += len(expired)
         return [r for p in waiting if p.tick > tick - self.history for r in self._score_or_wait(p)]
 
-    def add_pose(self, pose: PoseReport) -> list[FixRecord]:
+    def add_pose(self, pose: PublishedFix) -> list[FixRecord]:
         """Score a fix now if its truth is in, else keep it until it is; a fix sent again
         (after a reconnection) is scored once."""
         key = (pose.robot, pose.index)
@@ -152,7 +152,7 @@ class FixScorer:
         self._known_order.append((pose.tick, key))
         return self._score_or_wait(pose)
 
-    def _score_or_wait(self, pose: PoseReport) -> list[FixRecord]:
+    def _score_or_wait(self, pose: PublishedFix) -> list[FixRecord]:
         truth = self._truth.get(pose.tick)
         if truth is None:
             if self._ticks and pose.tick > self._ticks[-1] + self.history:

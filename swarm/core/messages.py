@@ -1,7 +1,7 @@
 """The messages between robots and the medium, as plain frozen dataclasses.
 
 Per tick ``k`` the medium sends each robot an :class:`Inbox` (what its radio heard during tick
-``k - 1`` and its odometry), and the robot answers with a :class:`Report` (what it transmits,
+``k - 1`` and its odometry), and the robot answers with a :class:`Reply` (what it transmits,
 which channel it listens to and how it moves during tick ``k``). A robot's :class:`Fix` goes out
 on its own pose key. :class:`RobotSpec` is all a robot program is told about the scenario: no
 pose, no other robot's position.
@@ -18,7 +18,7 @@ from swarm.core.scenario import AgentConfig, BeaconsConfig, ChatterConfig, Radio
 from swarm.core.estimators import Fix
 from swarm.core.geometry import Layout
 
-#: ``Inbox.channel`` / ``Report.channel`` of a robot whose radio listens to nothing.
+#: ``Inbox.channel`` / ``Reply.channel`` of a robot whose radio listens to nothing.
 RADIO_OFF = -1
 
 
@@ -40,14 +40,14 @@ class Burst:
 
 
 @dataclass(frozen=True)
-class Report:
+class Reply:
     """A robot's answer for tick ``tick``: its actions during that tick.
 
     ``command`` is ``(v, omega)`` in m/s and rad/s; ``fixes`` counts the fixes it has made;
     ``done`` says it has finished its protocol. ``until`` is a commitment: the same channel,
     bursts and command stand for every tick up to and including ``until`` (a beacon serving,
     an agent averaging packets it knows cannot complete sooner, or driving a straight segment).
-    The medium then needs no report from it before ``until + 1`` and sends it the inboxes of
+    The medium then needs no reply from it before ``until + 1`` and sends it the inboxes of
     those ticks in one batch; a change of membership cancels every commitment.
     """
 
@@ -61,16 +61,16 @@ class Report:
     until: int = -1
 
     @property
-    def standing_until(self) -> int:
-        """The last tick this report covers (at least its own)."""
+    def committed_until(self) -> int:
+        """The last tick this reply covers (at least its own)."""
         return max(self.until, self.tick)
 
-    def acts_as(self, other: "Report") -> bool:
-        """True when this report does on air and on the ground what ``other`` does."""
+    def acts_as(self, other: "Reply") -> bool:
+        """True when this reply does on air and on the ground what ``other`` does."""
         return (self.channel, self.bursts, self.command) == (other.channel, other.bursts, other.command)
 
 
-#: ``Report.until`` of a report that stands until something changes the swarm.
+#: ``Reply.until`` of a reply that stands until something changes the swarm.
 FOREVER = 2**62
 
 #: The medium's status once a run has ended: ``finished`` (every live agent made its fixes),
@@ -167,7 +167,7 @@ class RobotSpec:
 
 
 @dataclass(frozen=True)
-class PoseReport:
+class PublishedFix:
     """A fix as a robot publishes it: which fix, at which tick, and the estimate."""
 
     robot: str

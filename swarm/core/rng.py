@@ -32,7 +32,7 @@ _ONE, _MINUS_TWO, _TWO_PI = np.array(1.0), np.array(-2.0), np.array(2.0 * np.pi)
 _MASK64 = (1 << 64) - 1
 
 
-def name_key(name: str) -> int:
+def name_word(name: str) -> int:
     """A stable 64-bit key for a name (robot id, stream name); unlike ``hash()``, never salted."""
     return int.from_bytes(blake2b(name.encode(), digest_size=8).digest(), "little")
 
@@ -81,7 +81,7 @@ class Stream:
 
     def __init__(self, seed: int, name: str) -> None:
         # The key (seed, name, *counters) always starts with these two words: hash them once.
-        self._state = hash_words(int(seed), name_key(name))
+        self._state = hash_words(int(seed), name_word(name))
 
     def state(self, *counters: int | np.ndarray) -> np.ndarray:
         """The hash of this stream's key up to ``counters``, to continue with the module's

@@ -1,7 +1,7 @@
 """The in-process batch simulator: the distributed runtime's tick loop on an in-memory bus.
 
 It drives the same :class:`swarm.core.world.World` the medium service runs and the same robot
-programs the robot processes run, in the same order per tick (reports of tick ``k``, then
+programs the robot processes run, in the same order per tick (replies of tick ``k``, then
 deliveries, then inboxes of ``k + 1``), so a scenario and seed give the same fixes here and
 through ``swarm launch``. Scheduled robot faults (``[[faults]]``) take the robot out of the world
 at their tick, as the medium does when a robot's liveliness token goes.
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 from swarm.core.scenario import Scenario
 from swarm.core.evaluate import FixRecord, score
-from swarm.core.messages import Report
+from swarm.core.messages import Reply
 from swarm.core.programs import AgentProgram, make_program, robot_spec
 from swarm.core.world import World
 
@@ -37,7 +37,7 @@ def run_batch(scenario: Scenario) -> BatchResult:
     inboxes = world.initial_inboxes()
     records: list[FixRecord] = []
     events: list[dict] = []
-    standing: dict[str, Report] = {}  # commitments (Report.until) the medium would rely on
+    standing: dict[str, Reply] = {}  # commitments (Reply.until) the medium would rely on
     for tick in range(scenario.max_ticks):
         membership_changed = False
         for fault in (f for f in faults if f.tick == tick and f.target in programs):
@@ -46,15 +46,15 @@ def run_batch(scenario: Scenario) -> BatchResult:
             membership_changed = True
             events.append({"tick": tick, "kind": "robot-lost", "robot": fault.target, "text": f"{fault.action}ed"})
         truth = world.truth()
-        reports = {}
+        replies = {}
         for rid, program in programs.items():
             step = program.step(inboxes[rid])
             promise = standing.get(rid)
-            if promise is not None and promise.standing_until >= tick and not step.report.acts_as(promise):
+            if promise is not None and promise.committed_until >= tick and not step.reply.acts_as(promise):
                 raise RuntimeError(f"{rid} broke its commitment of tick {promise.tick} (until {promise.until}) at {tick}")
-            if promise is None or promise.standing_until < tick:
-                standing[rid] = step.report
-            reports[rid] = standing[rid]  # as the medium: in a committed tick, the standing report
+            if promise is None or promise.committed_until < tick:
+                standing[rid] = step.reply
+            replies[rid] = standing[rid]  # as the medium: in a committed tick, the standing reply
             if step.pose is not None:
                 records.append(score(step.pose, truth[world.index[rid]], scenario.dt_s))
             events.extend({"tick": tick, "kind": kind, "robot": rid, "text": text} for kind, text in step.events)
@@ -62,5 +62,5 @@ def run_batch(scenario: Scenario) -> BatchResult:
             standing.clear()  # as in the medium: a change of membership cancels every commitment
         if all(p.done for p in programs.values() if isinstance(p, AgentProgram)):
             return BatchResult(records, tick + 1, True, events)
-        inboxes = world.step(reports)
+        inboxes = world.step(replies)
     return BatchResult(records, scenario.max_ticks, False, events)

@@ -3,7 +3,7 @@
 With ``[security] enabled = true`` the launcher makes a fresh user and random password for
 every robot and service (never written anywhere but the run's private log folder), gives the
 router the password dictionary, and an access-control list generated from the scenario with
-``default_permission = "deny"``. A robot may then publish only on its own keys (its report, its
+``default_permission = "deny"``. A robot may then publish only on its own keys (its reply, its
 pose, its events and bursts sent as itself on any channel), subscribe only to its own inbox and
 the run's control key (hearing them, never putting there), watch the medium's liveliness and
 query only its own spec: it cannot pose as a beacon, another robot or the medium, and cannot
@@ -82,10 +82,10 @@ def access_control(
         policies.append({"rules": ["services"], "subjects": ["routers"]})
     for robot in robots:
         own = f"robot-{robot}"
-        sends = [keys.report(robot), keys.pose(robot), keys.event(robot), keys.tx("*", robot)]
+        sends = [keys.reply(robot), keys.pose(robot), keys.event(robot), keys.tx("*", robot)]
         mine = [
             # What it sends: only as itself. Its publishers must also hear of the subscribers,
-            # declared on wildcards such as report/* (Zenoh filters at the writer once a publisher
+            # declared on wildcards such as reply/* (Zenoh filters at the writer once a publisher
             # knows them, and would otherwise drop everything after the first sample).
             _rule(f"{own}-out", ["ingress"], ["put"], sends),
             _rule(f"{own}-out-subscribers", ["egress"], ["declare_subscriber"], [keys.everything]),

@@ -18,9 +18,9 @@ import numpy as np
 
 from swarm.core.scenario import ScenarioError, convert
 from swarm.core.estimators import Fix
-from swarm.core.messages import Burst, Inbox, PoseReport, Report, RobotSpec, Source
+from swarm.core.messages import Burst, Inbox, PublishedFix, Reply, RobotSpec, Source
 
-VERSION = 1
+VERSION = 2
 #: Largest payload any process accepts, bytes: far above any real message, far below harm.
 MAX_PAYLOAD = 4 * 1024 * 1024
 #: Most axes of an array in a payload (readings and poses are 2-D).
@@ -124,7 +124,7 @@ def encode_inbox(inbox: Inbox) -> bytes:
 def encode_inboxes(inboxes: list[Inbox], answer: bool = True, resync: bool = False) -> bytes:
     """Several consecutive inboxes of one robot in one message (the ticks it committed to).
 
-    ``answer``: the medium waits for the robot's report of the last tick; without it every
+    ``answer``: the medium waits for the robot's reply of the last tick; without it every
     tick of the batch is still under the robot's commitment (a long one, delivered in parts).
     ``resync``: the robot was dropped and let in again; it carries on from this tick."""
     return _pack("inboxes", {"items": [_inbox_body(i) for i in inboxes], "answer": answer, "resync": resync})
@@ -172,29 +172,29 @@ def decode_inboxes(payload: bytes) -> tuple[list[Inbox], bool, bool]:
     return inboxes, _field(d, "answer", bool), _field(d, "resync", bool)
 
 
-# --- Report and Burst ----------------------------------------------------------------------
+# --- Reply and Burst ----------------------------------------------------------------------
 
 
-def encode_report(report: Report) -> bytes:
+def encode_reply(reply: Reply) -> bytes:
     return _pack(
-        "report",
+        "reply",
         {
-            "robot": report.robot,
-            "tick": report.tick,
-            "ch": report.channel,
-            "bursts": len(report.bursts),
-            "cmd": list(report.command),
-            "fixes": report.fixes,
-            "done": report.done,
-            "until": report.until,
+            "robot": reply.robot,
+            "tick": reply.tick,
+            "ch": reply.channel,
+            "bursts": len(reply.bursts),
+            "cmd": list(reply.command),
+            "fixes": reply.fixes,
+            "done": reply.done,
+            "until": reply.until,
         },
     )
 
 
-def decode_report(payload: bytes) -> tuple[Report, int]:
-    """A Report (without its bursts, which travel on tx keys) and how many bursts it sent."""
-    d = unpack(payload, "report")
-    report = Report(
+def decode_reply(payload: bytes) -> tuple[Reply, int]:
+    """A Reply (without its bursts, which travel on tx keys) and how many bursts it sent."""
+    d = unpack(payload, "reply")
+    reply = Reply(
         robot=_field(d, "robot", str),
         tick=_field(d, "tick", int),
         channel=_field(d, "ch", int),
@@ -206,11 +206,11 @@ def decode_report(payload: bytes) -> tuple[Report, int]:
     bursts = _field(d, "bursts", int)
     if bursts < 0:
         raise CodecError("field", "bursts: negative")
-    return report, bursts
+    return reply, bursts
 
 
 def encode_burst(robot: str, tick: int, seq: int, burst: Burst) -> bytes:
-    """Burst number ``seq`` of ``robot``'s report for ``tick``."""
+    """Burst number ``seq`` of ``robot``'s reply for ``tick``."""
     return _pack(
         "tx",
         {
@@ -253,7 +253,7 @@ def decode_burst(payload: bytes) -> tuple[str, int, int, Burst]:
 # --- Pose ----------------------------------------------------------------------------------
 
 
-def encode_pose(pose: PoseReport) -> bytes:
+def encode_pose(pose: PublishedFix) -> bytes:
     fix = pose.fix
     return _pack(
         "pose",
@@ -271,7 +271,7 @@ def encode_pose(pose: PoseReport) -> bytes:
     )
 
 
-def decode_pose(payload: bytes) -> PoseReport:
+def decode_pose(payload: bytes) -> PublishedFix:
     d = unpack(payload, "pose")
     position = d.get("pos")
     cov = d.get("cov")
@@ -288,7 +288,7 @@ def decode_pose(payload: bytes) -> PoseReport:
         raise CodecError("field", "a fix without a reason needs pos and hdg")
     if fix.ok and not (np.all(np.isfinite(fix.position)) and math.isfinite(fix.heading)):
         raise CodecError("field", "pos/hdg not finite")
-    return PoseReport(_field(d, "robot", str), _field(d, "tick", int), _field(d, "index", int), fix)
+    return PublishedFix(_field(d, "robot", str), _field(d, "tick", int), _field(d, "index", int), fix)
 
 
 # --- Truth ---------------------------------------------------------------------------------

@@ -7,7 +7,7 @@ never hear each other. Robot ids and run ids are ``[A-Za-z0-9_-]+``.
 key                                 publisher                      meaning
 ==================================  =============================  ==============================
 ``swarm/<run>/rx/<robot>``          medium                         robot's Inbox for a tick
-``swarm/<run>/report/<robot>``      robot                          robot's Report for a tick
+``swarm/<run>/reply/<robot>``      robot                          robot's Reply for a tick
 ``swarm/<run>/tx/<channel>/<robot>`` robot                         a Burst sent on ``channel``
 ``swarm/<run>/pose/<robot>``        robot                          a fix the robot made
 ``swarm/<run>/truth``               medium                         every robot's true pose, a tick
@@ -61,8 +61,8 @@ class Keys:
     def rx(self, robot: str = "*") -> str:
         return self._key("rx", robot, what="robot")
 
-    def report(self, robot: str = "*") -> str:
-        return self._key("report", robot, what="robot")
+    def reply(self, robot: str = "*") -> str:
+        return self._key("reply", robot, what="robot")
 
     def tx(self, channel: int | str = "*", robot: str = "*") -> str:
         return self._key("tx", channel if channel == "*" else str(int(channel)), robot, what="robot")
@@ -116,7 +116,7 @@ class Keys:
             raise KeyExprError(f"{key!r} is not a key of run {self.run!r}")
         kind, fields = parts[2], parts[3:]
         arity = {
-            "rx": 1, "report": 1, "tx": 2, "pose": 1, "spec": 1, "truth": 0, "status": 0,
+            "rx": 1, "reply": 1, "tx": 2, "pose": 1, "spec": 1, "truth": 0, "status": 0,
             "control": 0, "event": 1, "introspect": 1, "alive": 2,
         }
         if kind not in arity or len(fields) != arity[kind] or not all(NAME.match(f) for f in fields):

@@ -9,7 +9,7 @@ from swarm.wire import codec
 from swarm.core.scenario import load_scenario
 from swarm.wire.keys import Keys
 from swarm.core.estimators import Fix
-from swarm.core.messages import Burst, Inbox, PoseReport, Report, Source
+from swarm.core.messages import Burst, Inbox, PublishedFix, Reply, Source
 from swarm.core.sim import run_batch
 
 pytestmark = pytest.mark.integration
@@ -21,15 +21,15 @@ def test_bad_input_is_rejected_counted_and_changes_nothing(swarm_launch, bus_to)
     keys = Keys(run.run_id)
     run.wait_for_fixes(1)
     bus = bus_to(run.endpoint)
-    report = codec.encode_report(Report("r1", 0))
+    reply = codec.encode_reply(Reply("r1", 0))
     bad_for_medium = {
-        "malformed": (keys.report("r1"), b"\xc1\xc1\xc1"),
-        "truncated": (keys.report("r1"), report[:-4]),
-        "oversized": (keys.report("r1"), b"\x00" * (codec.MAX_PAYLOAD + 1)),
-        "version": (keys.report("r1"), msgpack.packb({"v": 99, "k": "report"})),
-        "kind": (keys.report("r1"), codec.encode_inbox(Inbox(tick=1))),
-        "unknown-robot": (keys.report("zz"), codec.encode_report(Report("zz", 5))),
-        "stale-tick": (keys.report("r1"), report),  # tick 0, long past
+        "malformed": (keys.reply("r1"), b"\xc1\xc1\xc1"),
+        "truncated": (keys.reply("r1"), reply[:-4]),
+        "oversized": (keys.reply("r1"), b"\x00" * (codec.MAX_PAYLOAD + 1)),
+        "version": (keys.reply("r1"), msgpack.packb({"v": 99, "k": "reply"})),
+        "kind": (keys.reply("r1"), codec.encode_inbox(Inbox(tick=1))),
+        "unknown-robot": (keys.reply("zz"), codec.encode_reply(Reply("zz", 5))),
+        "stale-tick": (keys.reply("r1"), reply),  # tick 0, long past
         "mismatch": (keys.tx(1, "A"), codec.encode_burst("r2", 5, 0, Burst(1, (0,), "beacon", "A"))),
         # On r2's own keys, but as beacon A, or chatter carrying B's coordinates.
         "impersonation": (keys.tx(1, "r2"), codec.encode_burst("r2", 5, 0, Burst(1, (0,), "beacon", "A"))),
@@ -52,8 +52,8 @@ def test_bad_input_is_rejected_counted_and_changes_nothing(swarm_launch, bus_to)
     bus.put(keys.rx("r2"), codec.encode_inboxes([Inbox(tick=10**9), Inbox(tick=10**9 + 1)], answer=False, resync=True))
     # For the launcher and the recorder, which every process publishes to: forged identities,
     # extras that would stand in for fields or break the summary, a burst repeating a slot.
-    event = {"v": 1, "k": "event", "tick": 3, "kind": "rejections", "robot": "r2", "text": "x"}
-    forged_fix = PoseReport("r1", 5, 999, Fix(method="paper", position=(50.0, 50.0, 0.0), heading=0.0))
+    event = {"v": codec.VERSION, "k": "event", "tick": 3, "kind": "rejections", "robot": "r2", "text": "x"}
+    forged_fix = PublishedFix("r1", 5, 999, Fix(method="paper", position=(50.0, 50.0, 0.0), heading=0.0))
     for key, payload in (
         (keys.event("r2"), msgpack.packb({**event, "extra": {"rejections": 5}})),
         (keys.event("r2"), msgpack.packb({**event, "extra": {"tick": "zz"}})),

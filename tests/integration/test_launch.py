@@ -117,7 +117,7 @@ def test_a_robot_process_subscribes_to_nothing_that_carries_truth(swarm_launch, 
         assert keys.rx(robot) in subscriptions
         for key in subscriptions:
             key = key.removeprefix("liveliness:")
-            for forbidden in (keys.truth, keys.rx("*"), keys.pose("*"), keys.tx("*", "*"), keys.report("*")):
+            for forbidden in (keys.truth, keys.rx("*"), keys.pose("*"), keys.tx("*", "*"), keys.reply("*")):
                 if forbidden == keys.rx("*") and key == keys.rx(robot):
                     continue
                 assert not intersects(key, forbidden), (robot, key, forbidden)

@@ -9,7 +9,7 @@ from swarm.wire import codec
 from swarm.wire.bus import Bus, BusConfig, BusError
 from swarm.core.scenario import load_scenario
 from swarm.wire.keys import Keys
-from swarm.core.messages import Burst, Report
+from swarm.core.messages import Burst, Reply
 from swarm.runtime.security import read_credentials
 from swarm.core.sim import run_batch
 
@@ -40,11 +40,11 @@ def test_a_robot_with_valid_credentials_cannot_pose_as_a_beacon_and_a_wrong_pass
     r2 = read_credentials(folder / "r2.credentials.json")
     with watched_robot_session(run) as (heard, spoofer):
         spoofer.put(keys.tx(1, "A"), codec.encode_burst("A", SPOOF_TICK, 0, Burst(1, (0,), "beacon", "A")))
-        spoofer.put(keys.report("A"), codec.encode_report(Report("A", SPOOF_TICK)))
+        spoofer.put(keys.reply("A"), codec.encode_reply(Reply("A", SPOOF_TICK)))
         spoofer.put(keys.truth, codec.encode_truth(SPOOF_TICK, ["A"], ["beacon-A"], [[9.0, 9.0, 0.0, 0.0]]))
         spoofer.put(keys.pose("r1"), b"not even msgpack")
         # Positive control: on its own key the same session does get through, and is counted.
-        spoofer.put(keys.report("r2"), b"\xc1 malformed")
+        spoofer.put(keys.reply("r2"), b"\xc1 malformed")
         assert run.wait_finished(timeout_s=120)
         with pytest.raises(BusError):
             Bus(BusConfig(connect=(run.endpoint,), user=r2.user, password="wrong", connect_timeout_ms=1500))
@@ -52,10 +52,10 @@ def test_a_robot_with_valid_credentials_cannot_pose_as_a_beacon_and_a_wrong_pass
 
     # The watcher heard the control message, sent after the spoofs on the same session, so it
     # would have heard the spoofs had the router let them through.
-    assert (keys.report("r2"), b"\xc1 malformed") in heard
+    assert (keys.reply("r2"), b"\xc1 malformed") in heard
     def tick_of(key, payload):
         kind = keys.parse(key)[0]
-        decode = {"tx": lambda p: codec.decode_burst(p)[1], "report": lambda p: codec.decode_report(p)[0].tick,
+        decode = {"tx": lambda p: codec.decode_burst(p)[1], "reply": lambda p: codec.decode_reply(p)[0].tick,
                   "truth": lambda p: codec.decode_truth(p)[0]}.get(kind)
         try:
             return decode(payload) if decode else None
@@ -79,7 +79,7 @@ def test_a_robot_with_valid_credentials_cannot_stop_the_run_or_fill_its_own_inbo
     ``shutdown`` on control must not abort the run, nor reach any process."""
     run = swarm_launch(overrides=SECURE)
     keys = Keys(run.run_id)
-    marker = (keys.report("r2"), b"\xc1 malformed")
+    marker = (keys.reply("r2"), b"\xc1 malformed")
     with watched_robot_session(run) as (heard, robot):
         robot.put(keys.control, codec.encode_control("shutdown"))
         robot.put(keys.rx("r2"), b"not an inbox")
@@ -88,7 +88,7 @@ def test_a_robot_with_valid_credentials_cannot_stop_the_run_or_fill_its_own_inbo
         robot.put(*marker)
         deadline = time.monotonic() + 30
         while marker not in heard:
-            assert time.monotonic() < deadline, "the robot's own report never arrived"
+            assert time.monotonic() < deadline, "the robot's own reply never arrived"
             run.launcher.poll(0.05)
         assert run.wait_finished(timeout_s=120)
     assert run.stop() == 0

@@ -1,9 +1,9 @@
 """Robot programs: pure state machines stepped once per tick, identical in every runtime.
 
-``program.step(inbox) -> (report, fix_or_None)``. The batch simulator calls it in a loop; the
+``program.step(inbox) -> (reply, fix_or_None)``. The batch simulator calls it in a loop; the
 robot process calls it on each Inbox that arrives over Zenoh. Nothing here reads a clock, a
 global or a socket, and every random choice comes from a counter-based stream keyed by the
-robot and the tick, so the same inboxes give the same reports and fixes anywhere.
+robot and the tick, so the same inboxes give the same replies and fixes anywhere.
 
 Agent protocol (the paper's): stand still; for each beacon A, B, C in turn tune the radio to its
 channel and average ``K`` packets per receiver; compute a fix; move; repeat ``fixes`` times.
@@ -27,8 +27,8 @@ import numpy as np
 
 from swarm.core.scenario import BEACON_ROLE_NAMES, Scenario, signal_model
 from swarm.core.estimators import BEACON_ROLES, BeaconObservation, Fix, Measurement, get_estimator
-from swarm.core.messages import FOREVER, RADIO_OFF, Burst, Inbox, PoseReport, Report, RobotSpec
-from swarm.core.rng import Stream, name_key
+from swarm.core.messages import FOREVER, RADIO_OFF, Burst, Inbox, PublishedFix, Reply, RobotSpec
+from swarm.core.rng import Stream, name_word
 from swarm.core.survey import SurveyError, beacon_coordinates
 
 
@@ -58,11 +58,11 @@ def robot_spec(scenario: Scenario, robot_id: str) -> RobotSpec:
 
 @dataclass(frozen=True)
 class Step:
-    """What one tick of a program produced: its report, maybe a fix, and events for the log
+    """What one tick of a program produced: its reply, maybe a fix, and events for the log
     (``(kind, text)`` pairs such as role changes)."""
 
-    report: Report
-    pose: PoseReport | None = None
+    reply: Reply
+    pose: PublishedFix | None = None
     events: tuple[tuple[str, str], ...] = ()
 
 
@@ -139,9 +139,9 @@ class BeaconProgram:
         burst = Burst(self.spec.channel, tuple(range(n)), "beacon", self.role, self.coordinates, self.ranges)
         # Serving at a whole number of packets per tick, it does the same thing every tick.
         steady = self.phase == "serve" and self._steady_rate
-        report = Report(self.spec.id, inbox.tick, channel, (burst,) if n else (), done=True,
+        reply = Reply(self.spec.id, inbox.tick, channel, (burst,) if n else (), done=True,
                         until=FOREVER if steady else inbox.tick)
-        return Step(report, None, events)
+        return Step(reply, None, events)
 
     def _locate(self, inbox: Inbox) -> tuple[int, tuple[tuple[str, str], ...]]:
         """Average ``survey_packets`` of each remaining beacon, then solve for its own pose."""
@@ -278,7 +278,7 @@ class AgentProgram:
         self.live_beacons = dict(spec.beacon_ids)
         #: Set when this agent won an election: the beacon program it becomes.
         self.successor: BeaconProgram | None = None
-        self._key = name_key(spec.id)
+        self._key = name_word(spec.id)
         self._motion = Stream(spec.seed, "motion")
         self._chatter = Stream(spec.seed, "chatter")
         self._last_command = (0.0, 0.0)
@@ -306,11 +306,11 @@ class AgentProgram:
         events = self._membership(inbox.lost) if inbox.lost else ()
         if self.successor is not None:
             step = self.successor.step(inbox)
-            return Step(step.report, None, events + step.events)
+            return Step(step.reply, None, events + step.events)
         if state.frame_lost is not None and state.phase != "done":
             # Say it once, as a fix that failed, and stop: any later fix would be in another frame.
             lost = Fix.failed(self.spec.agent.localizer, "frame-lost", f"beacon {state.frame_lost} is gone")
-            pose = PoseReport(self.spec.id, inbox.tick, state.fixes, lost)
+            pose = PublishedFix(self.spec.id, inbox.tick, state.fixes, lost)
             state.fixes += 1
             state.phase, state.plan = "done", []
         if state.phase == "measure":
@@ -325,14 +325,14 @@ class AgentProgram:
             command = self._next_command()
         elif state.phase == "measure":
             channel = self.spec.beacon_channels[BEACON_ROLES[state.target]]
-        report = Report(
+        reply = Reply(
             self.spec.id, inbox.tick, channel, self._chatter_bursts(inbox.tick), command, state.fixes, self.done,
             until=self._until(inbox.tick, moving=command != (0.0, 0.0)),
         )
-        return Step(report, pose, events)
+        return Step(reply, pose, events)
 
     def _until(self, tick: int, moving: bool) -> int:
-        """The last tick this tick's actions are sure to stand for (see :class:`Report`)."""
+        """The last tick this tick's actions are sure to stand for (see :class:`Reply`)."""
         state = self.state
         if self.spec.chatter.enabled and self.spec.chatter.rate_hz > 0.0:
             return tick  # chatter is random per tick
@@ -392,7 +392,7 @@ class AgentProgram:
         if role in inbox.coordinates:
             acc.coordinates = inbox.coordinates[role]
 
-    def _fix(self, tick: int) -> PoseReport:
+    def _fix(self, tick: int) -> PublishedFix:
         state = self.state
         measurement = Measurement(
             layout=self.layout,
@@ -401,7 +401,7 @@ class AgentProgram:
             min_packets=self.spec.agent.packets_per_source,
         )
         fix = self.estimator(measurement, planar=self.spec.agent.planar)
-        report = PoseReport(self.spec.id, tick, state.fixes, fix)
+        reply = PublishedFix(self.spec.id, tick, state.fixes, fix)
         state.fixes += 1
         state.last_fix = fix
         if fix.ok:
@@ -413,7 +413,7 @@ class AgentProgram:
         else:
             state.plan = self._plan_motion(fix, state.fixes)
             state.phase = "move" if state.plan else "measure"
-        return report
+        return reply
 
     def _plan_motion(self, fix: Fix, fix_index: int) -> list[tuple[float, float, int]]:
         """Segments ``(v, omega, ticks)`` to drive after fix number ``fix_index``."""

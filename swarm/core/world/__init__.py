@@ -1,23 +1,23 @@
 """The world: ground truth, motion and radio delivery; the core of the medium service.
 
-One :meth:`World.step` per tick: given every live robot's :class:`Report` for tick ``k`` it
+One :meth:`World.step` per tick: given every live robot's :class:`Reply` for tick ``k`` it
 computes what each robot's radio receives during tick ``k`` (poses at tick ``k``), integrates the
 motion commands to tick ``k + 1``, and returns each robot's :class:`Inbox` for tick ``k + 1``.
 The batch simulator and the medium process both drive exactly this class.
 
 Motion is a unicycle integrated per tick (Euler, heading at the start of the tick):
-``x += v dt cos(h)``, ``y += v dt sin(h)``, ``h += omega dt``. Odometry reports the commanded
+``x += v dt cos(h)``, ``y += v dt sin(h)``, ``h += omega dt``. Odometry replies the commanded
 displacement with relative noise ``odometry_sigma`` on distance and turn. A robot cannot drive
 faster than its motors: a command beyond the scenario's ``speed_mps`` / ``turn_rate_rps`` is
 clamped to them, and a non-finite one is no motion (both listed in :attr:`World.clamped`), so
-no report can take a pose, and the packets sent from it, to inf or NaN.
+no reply can take a pose, and the packets sent from it, to inf or NaN.
 
 A tick is mostly the last one again: beacons serve the same burst, agents stand still and
-listen to one beacon for ``K`` packets and say so (``Report.until``). So the world keeps what
-the reports put on air while every one sends the same bursts, with a
+listen to one beacon for ``K`` packets and say so (``Reply.until``). So the world keeps what
+the replies put on air while every one sends the same bursts, with a
 :class:`~swarm.core.radio.DeliveryPlanner` that keeps each robot's share of a plan per channel;
 while every one also tunes the same channel, the delivery plan itself (when no packet can be
-lost at random or out of range), the noise of the ticks every report commits to, drawn in one
+lost at random or out of range), the noise of the ticks every reply commits to, drawn in one
 block, and the inboxes' runs. The plan's powers (:func:`~swarm.core.radio.received_powers`) hold
 while none of the robots sending or receiving in it moves: while every one of them is told to
 stand still, they are read once with all the noise drawn ahead, else every tick. Every reading
@@ -35,7 +35,7 @@ import numpy as np
 
 from swarm.core.scenario import BEACON_ROLE_NAMES, Scenario, channel_rules, signal_model
 from swarm.core.geometry import Frame, beacon_frame, receiver_positions
-from swarm.core.messages import Burst, Inbox, Report, Source
+from swarm.core.messages import Burst, Inbox, Reply, Source
 from swarm.core.radio import (
     Deliveries,
     DeliveryPlan,
@@ -46,7 +46,7 @@ from swarm.core.radio import (
     read_powers,
     received_powers,
 )
-from swarm.core.rng import Stream, name_key
+from swarm.core.rng import Stream, name_word
 
 
 #: Ticks of noise a committed swarm's delivery plan draws ahead, in one block, and the most draws
@@ -57,23 +57,23 @@ NOISE_BLOCK_DRAWS = 2**15
 
 
 class _OnAir:
-    """What the live robots' reports put on air during a tick, but for where the robots stand:
-    ``reports`` (per robot, None for one not stepping), those stepping (``order``) and their
+    """What the live robots' replies put on air during a tick, but for where the robots stand:
+    ``replies`` (per robot, None for one not stepping), those stepping (``order``) and their
     channels (``tuned``), the receivers (``rx``: the world's own position arrays, which move in
     place, with each robot's channel, -1 for none), the packets (``tx``, its positions those of
     the tick it was made), their bursts and each packet's burst."""
 
-    __slots__ = ("reports", "order", "tuned", "rx", "tx", "bursts", "burst_of_packet")
+    __slots__ = ("replies", "order", "tuned", "rx", "tx", "bursts", "burst_of_packet")
 
-    def __init__(self, reports, order, tuned, rx, tx, bursts, burst_of_packet) -> None:
-        self.reports, self.order, self.tuned, self.rx = reports, order, tuned, rx
+    def __init__(self, replies, order, tuned, rx, tx, bursts, burst_of_packet) -> None:
+        self.replies, self.order, self.tuned, self.rx = replies, order, tuned, rx
         self.tx, self.bursts, self.burst_of_packet = tx, bursts, burst_of_packet
 
 
-def _same_packets(a: Report | None, b: Report | None) -> bool:
-    """Whether reports ``a`` and ``b`` put the same packets on air: bursts on the same channels
+def _same_packets(a: Reply | None, b: Reply | None) -> bool:
+    """Whether replies ``a`` and ``b`` put the same packets on air: bursts on the same channels
     and slots, of the same kind (so power). Roles and what bursts announce change no reading:
-    they are taken from the newer report."""
+    they are taken from the newer reply."""
     if a is b:
         return True
     if a is None or b is None or len(a.bursts) != len(b.bursts):
@@ -92,7 +92,7 @@ class World:
         self.poses = np.array([[*r.position, np.radians(r.heading_deg)] for r in scenario.robots], dtype=float)
         self.alive = np.ones(len(self.ids), dtype=bool)
         self._gone: set[int] = set()  # the robots alive is False for: asked every tick
-        self.keys = np.array([name_key(rid) for rid in self.ids], dtype=np.uint64)
+        self.keys = np.array([name_word(rid) for rid in self.ids], dtype=np.uint64)
         self.model = signal_model(scenario.radio)
         self.rules = channel_rules(scenario.radio)
         self._rssi = Stream(scenario.seed, "rssi")
@@ -157,14 +157,14 @@ class World:
         """The empty inboxes of tick 0."""
         return {rid: Inbox(tick=0) for rid, live in zip(self.ids, self.alive) if live}
 
-    def step(self, reports: Mapping[str, Report]) -> dict[str, Inbox]:
+    def step(self, replies: Mapping[str, Reply]) -> dict[str, Inbox]:
         """Deliver tick ``k``'s packets, move every robot to ``k + 1``, return the next inboxes.
 
-        ``reports`` must hold one report of the current tick per live robot; reports of dead or
+        ``replies`` must hold one reply of the current tick per live robot; replies of dead or
         unknown robots are ignored.
         """
         tick = self.tick
-        air = self._on_air(reports)
+        air = self._on_air(replies)
         plan = self._plan
         if plan is None or not plan.reusable or self._planned_for is not air:
             if self._planner_for is not air.tx:
@@ -177,7 +177,7 @@ class World:
             self._involved[plan.robot] = True
             self._involved[air.tx.sender.take(plan.packet) if plan.isolated else air.tx.sender] = True
         deliveries, readings = self._readings(air, tick)
-        odometry, moved = self._move(air.order, reports)
+        odometry, moved = self._move(air.order, replies)
         if moved and self._involved[moved].any():
             self._powers = self._read = None  # made at poses that no longer hold
         lost, self._lost = tuple(self._lost), []
@@ -194,29 +194,29 @@ class World:
         self.tick = tick + 1
         return inboxes
 
-    def _on_air(self, reports: Mapping[str, Report]) -> "_OnAir":
-        """What the live robots' reports put on air this tick: the last tick's while every one
+    def _on_air(self, replies: Mapping[str, Reply]) -> "_OnAir":
+        """What the live robots' replies put on air this tick: the last tick's while every one
         tunes the same channel and sends the same bursts (a commitment, a beacon serving); a
         new one with the last tick's packets while they only tune other channels."""
-        current = tuple(map(reports.get, self.ids))
+        current = tuple(map(replies.get, self.ids))
         if self._gone:
             current = tuple(None if i in self._gone else r for i, r in enumerate(current))
         air = self._air
-        if air is not None and all(map(operator.is_, current, air.reports)):
+        if air is not None and all(map(operator.is_, current, air.replies)):
             return air
-        if air is not None and all(map(_same_packets, current, air.reports)):
-            # New reports that put the same packets on air (the batch simulator's, each tick;
+        if air is not None and all(map(_same_packets, current, air.replies)):
+            # New replies that put the same packets on air (the batch simulator's, each tick;
             # agents tuning to another beacon): the packets hold, but what the bursts announce
             # is taken from these, bit for bit (0.0 == -0.0), so the inboxes' runs are made
             # again. While every robot tunes the same channel, the plan holds too.
             order, tx, burst_of_packet = air.order, air.tx, air.burst_of_packet
             bursts = [(self.ids[i], burst) for i in order for burst in current[i].bursts]
-            if all(current[i].channel == air.reports[i].channel for i in order):
-                air.reports, air.bursts, self._runs = current, bursts, None
+            if all(current[i].channel == air.replies[i].channel for i in order):
+                air.replies, air.bursts, self._runs = current, bursts, None
                 return air
         else:
-            order = [i for i, report in enumerate(current) if report is not None]
-            tx, bursts, burst_of_packet = self._transmissions(order, reports)
+            order = [i for i, reply in enumerate(current) if reply is not None]
+            tx, bursts, burst_of_packet = self._transmissions(order, replies)
         tuned = [int(current[i].channel) for i in order]
         channel = np.full(len(self.ids), -1, dtype=np.int64)
         channel[order] = tuned
@@ -242,18 +242,18 @@ class World:
         return block, block.readings[tick - first]
 
     def _standing(self, air: "_OnAir") -> bool:
-        """Whether every robot of the plan is commanded to stand still (its report says no
-        motion): their powers hold for as long as their reports do."""
-        reports = air.reports
-        return all(tuple(reports[i].command) == (0.0, 0.0) for i in np.flatnonzero(self._involved).tolist())
+        """Whether every robot of the plan is commanded to stand still (its reply says no
+        motion): their powers hold for as long as their replies do."""
+        replies = air.replies
+        return all(tuple(replies[i].command) == (0.0, 0.0) for i in np.flatnonzero(self._involved).tolist())
 
     def _normals(self, air: "_OnAir", tick: int) -> np.ndarray:
         """The plan's noise draws from ``tick`` on, (ticks, E): drawn ahead, in one block, for
-        as many ticks as every report commits to (up to ``NOISE_TICKS_AHEAD`` and
+        as many ticks as every reply commits to (up to ``NOISE_TICKS_AHEAD`` and
         ``NOISE_BLOCK_DRAWS`` draws), since a reusable plan holds that long; one tick's when
         nothing is committed."""
         if self._noise is None or not self._noise[0] <= tick < self._noise[0] + len(self._noise[1]):
-            committed = min((r.standing_until for r in air.reports if r is not None), default=tick)
+            committed = min((r.committed_until for r in air.replies if r is not None), default=tick)
             entries = max(1, len(self._plan.noise_state))
             ticks = max(1, min(committed - tick + 1, NOISE_TICKS_AHEAD, NOISE_BLOCK_DRAWS // entries))
             if not self._plan.reusable:
@@ -303,13 +303,13 @@ class World:
         return runs
 
     def _transmissions(
-        self, order: list[int], reports: Mapping[str, Report]
+        self, order: list[int], replies: Mapping[str, Reply]
     ) -> tuple[Transmissions, list[tuple[str, Burst]], np.ndarray]:
         """Every packet on air, the bursts ``(sender id, burst)`` they belong to, and the burst
         index of each packet."""
         sender, channel, slot, burst_of_packet, power, bursts = [], [], [], [], [], []
         for i in order:
-            for burst in reports[self.ids[i]].bursts:
+            for burst in replies[self.ids[i]].bursts:
                 n = len(burst.slots)
                 sender += [i] * n
                 channel += [burst.channel] * n
@@ -340,14 +340,14 @@ class World:
             link_state=self._link_state,
         )
 
-    def _move(self, order: list[int], reports: Mapping[str, Report]) -> tuple[dict[int, tuple[float, float]], list[int]]:
+    def _move(self, order: list[int], replies: Mapping[str, Reply]) -> tuple[dict[int, tuple[float, float]], list[int]]:
         """Each stepping robot's odometry, and the robots whose pose changed."""
         dt = self.scenario.dt_s
         sigma = self.scenario.agent.motion.odometry_sigma
         odometry, moved = {}, []
         self.clamped = []
         for i in order:
-            command = tuple(reports[self.ids[i]].command)
+            command = tuple(replies[self.ids[i]].command)
             if command == (0.0, 0.0):  # standing still, the common case
                 odometry[i] = (0.0, 0.0)
                 continue

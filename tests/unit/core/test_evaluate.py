@@ -5,14 +5,14 @@ import pytest
 
 from swarm.core.estimators import Fix
 from swarm.core.evaluate import FixScorer, LatencyHistogram
-from swarm.core.messages import PoseReport
+from swarm.core.messages import PublishedFix
 
 IDS = ("A", "r1")
 POSES = np.array([[0.0, 0.0, 0.0, 0.0], [1.0, 2.0, 0.0, 0.5]])
 
 
-def pose(tick: int, index: int, x: float = 1.5) -> PoseReport:
-    return PoseReport("r1", tick, index, Fix("ml", np.array([x, 2.0, 0.0]), 0.5))
+def pose(tick: int, index: int, x: float = 1.5) -> PublishedFix:
+    return PublishedFix("r1", tick, index, Fix("ml", np.array([x, 2.0, 0.0]), 0.5))
 
 
 @pytest.mark.parametrize("truth_first", [True, False])

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from swarm.core.rng import Stream, hash_words, name_key, normal, uniform
+from swarm.core.rng import Stream, hash_words, name_word, normal, uniform
 
 N = 200_000
 words = st.integers(0, 2**64 - 1)
@@ -27,11 +27,11 @@ def test_mix_is_splitmix64():
 
 def test_golden_values_pin_every_run_s_noise():
     # A change here silently changes the noise (and the fixes) of every recorded scenario.
-    assert name_key("r1") == 3512079124192222595
-    assert name_key("rssi") == 17973824988160207109
+    assert name_word("r1") == 3512079124192222595
+    assert name_word("rssi") == 17973824988160207109
     assert Stream(7, "rssi").uniform(np.arange(3)).tolist() == [0.37641231988777557, 0.988775195927613, 0.8564621441710115]
     assert Stream(7, "rssi").normal(np.arange(3), 5).tolist() == [-0.6109155178388259, 0.13641294757922715, 0.702037870280106]
-    assert name_key("r1") != name_key("r2") and name_key("") != name_key("rssi")
+    assert name_word("r1") != name_word("r2") and name_word("") != name_word("rssi")
 
 
 @given(words, words, words)

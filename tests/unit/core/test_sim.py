@@ -79,4 +79,4 @@ def test_noisy_fixes_are_finite_and_near_the_truth():
     for record in result.fixes:
         assert record.reason is None
         assert np.all(np.isfinite(record.estimate)) and np.isfinite(record.heading_rad)
-        assert record.error_m < 2.0  # 10 % noise, K = 100: the paper reports ~0.6 m mean error
+        assert record.error_m < 2.0  # 10 % noise, K = 100: the paper replies ~0.6 m mean error

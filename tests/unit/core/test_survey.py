@@ -49,8 +49,8 @@ def run_beacons(scenario, ticks):
     programs = {rid: make_program(robot_spec(scenario, rid)) for rid in world.ids}
     inboxes = world.initial_inboxes()
     for _ in range(ticks):
-        reports = {rid: programs[rid].step(inboxes[rid]).report for rid in world.ids}
-        inboxes = world.step(reports)
+        replies = {rid: programs[rid].step(inboxes[rid]).reply for rid in world.ids}
+        inboxes = world.step(replies)
     return world, {rid: p for rid, p in programs.items() if isinstance(p, BeaconProgram)}
 
 

@@ -32,7 +32,7 @@ def robot_grants(robot: str, flow: str, messages: set[str]) -> set[tuple[str, st
 
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_a_robot_sends_only_on_its_own_keys(robot):
-    own = {KEYS.report(robot), KEYS.pose(robot), KEYS.event(robot), KEYS.tx("*", robot)}
+    own = {KEYS.reply(robot), KEYS.pose(robot), KEYS.event(robot), KEYS.tx("*", robot)}
     assert robot_grants(robot, "ingress", SENDING) == {
         *(("put", k) for k in own),
         ("liveliness_token", KEYS.alive("robot", robot)),
@@ -81,4 +81,4 @@ def test_a_robot_gets_no_rule_of_a_robot_whose_id_starts_with_its_own():
     policy = next(p for p in acl["policies"] if p["subjects"] == ["robot-r1"])
     assert policy["rules"] and not [r for r in policy["rules"] if r.startswith("robot-r1-x-")]
     granted = {k for r in acl["rules"] if r["id"] in policy["rules"] for k in r["key_exprs"]}
-    assert KEYS.report("r1-x") not in granted and KEYS.report("r1") in granted
+    assert KEYS.reply("r1-x") not in granted and KEYS.reply("r1") in granted

@@ -9,36 +9,36 @@ from hypothesis import strategies as st
 from swarm.wire import codec
 from swarm.core.scenario import load_scenario
 from swarm.core.estimators import Fix
-from swarm.core.messages import Burst, Inbox, PoseReport, Report, Source
+from swarm.core.messages import Burst, Inbox, PublishedFix, Reply, Source
 from swarm.core.programs import robot_spec
 
-# Golden payloads of schema version 1. A change here is a wire-format change: bump VERSION.
-GOLDEN_REPORT = bytes.fromhex(
-    "8aa17601a16ba67265706f7274a5726f626f74a27231a47469636b0ca2636802a662757273747301a3636d6492cb3fe0"
+# Golden payloads of schema version 2 (version 1 named the per-tick reply "report"). A change here is a wire-format change: bump VERSION.
+GOLDEN_REPLY = bytes.fromhex(
+    "8aa17602a16ba57265706c79a5726f626f74a27231a47469636b0ca2636802a662757273747301a3636d6492cb3fe0"
     "000000000000cbbfd0000000000000a5666978657303a4646f6e65c2a5756e74696cff"
 )
 GOLDEN_BURST = bytes.fromhex(
-    "8ba17601a16ba27478a5726f626f74a142a47469636b07a373657100a2636802a5736c6f747393000102a46b696e64a6"
+    "8ba17602a16ba27478a5726f626f74a142a47469636b07a373657100a2636802a5736c6f747393000102a46b696e64a6"
     "626561636f6ea4726f6c65a142a6636f6f72647393cb4010000000000000cb0000000000000000cb0000000000000000"
     "a672616e676573c0"
 )
 GOLDEN_INBOX = bytes.fromhex(
-    "8ba17601a16ba5696e626f78a47469636b05a2636801a37372639193a141a14101a27264c410000000000000d03f0000"
+    "8ba17602a16ba5696e626f78a47469636b05a2636801a37372639193a141a14101a27264c410000000000000d03f0000"
     "00000000e03fa57368617065920102a6636f6f72647380a672616e67657380a36f646f92cb0000000000000000cb0000"
     "000000000000a46c6f737490"
 )
 GOLDEN_POSE = bytes.fromhex(
-    "8ba17601a16ba4706f7365a5726f626f74a27231a47469636b1ea5696e64657800a66d6574686f64a57061706572a370"
+    "8ba17602a16ba4706f7365a5726f626f74a27231a47469636b1ea5696e64657800a66d6574686f64a57061706572a370"
     "6f7393cb3ff0000000000000cb4000000000000000cb0000000000000000a3686467cb3fe0000000000000a3636f76c0"
     "a6726561736f6ec0a664657461696ca0"
 )
-GOLDEN_CONTROL = bytes.fromhex("83a17601a16ba7636f6e74726f6ca3636d64a873687574646f776e")
+GOLDEN_CONTROL = bytes.fromhex("83a17602a16ba7636f6e74726f6ca3636d64a873687574646f776e")
 
 
-def test_report_golden_bytes():
-    report = Report("r1", 12, 2, (Burst(2, (0, 1), "chatter"),), (0.5, -0.25), 3, False)
-    assert codec.encode_report(report) == GOLDEN_REPORT
-    decoded, bursts = codec.decode_report(GOLDEN_REPORT)
+def test_reply_golden_bytes():
+    reply = Reply("r1", 12, 2, (Burst(2, (0, 1), "chatter"),), (0.5, -0.25), 3, False)
+    assert codec.encode_reply(reply) == GOLDEN_REPLY
+    decoded, bursts = codec.decode_reply(GOLDEN_REPLY)
     assert decoded.until == -1
     assert bursts == 1
     assert (decoded.robot, decoded.tick, decoded.channel, decoded.command, decoded.fixes, decoded.done) == (
@@ -59,7 +59,7 @@ def test_inbox_golden_bytes():
 
 
 def test_pose_golden_bytes():
-    pose = PoseReport("r1", 30, 0, Fix("paper", np.array([1.0, 2.0, 0.0]), 0.5))
+    pose = PublishedFix("r1", 30, 0, Fix("paper", np.array([1.0, 2.0, 0.0]), 0.5))
     assert codec.encode_pose(pose) == GOLDEN_POSE
     decoded = codec.decode_pose(GOLDEN_POSE)
     assert decoded.fix.position.tolist() == [1.0, 2.0, 0.0] and decoded.fix.heading == 0.5
@@ -90,7 +90,7 @@ def test_floats_cross_the_wire_bit_for_bit():
     assert decoded.readings.tobytes() == readings.tobytes()
     assert decoded.coordinates == {"B": (4.0, 1e-300, -0.0)}
     cov = rng.normal(size=(4, 4))
-    pose = PoseReport("r9", 1, 2, Fix("ml", rng.normal(size=3), 0.123456789, cov))
+    pose = PublishedFix("r9", 1, 2, Fix("ml", rng.normal(size=3), 0.123456789, cov))
     back = codec.decode_pose(codec.encode_pose(pose)).fix
     assert back.position.tobytes() == pose.fix.position.tobytes() and back.covariance.tobytes() == cov.tobytes()
 
@@ -114,19 +114,19 @@ def test_truth_round_trip():
         (b"\xc1", "malformed"),
         (b"", "malformed"),
         (msgpack.packb([1, 2]), "malformed"),
-        (msgpack.packb({"v": 2, "k": "report"}), "version"),
-        (msgpack.packb({"k": "report"}), "version"),
-        (msgpack.packb({"v": True, "k": "report"}), "version"),  # True == 1 in Python
-        (msgpack.packb({"v": 1.0, "k": "report"}), "version"),
-        (msgpack.packb({"v": 1, "k": "inbox"}), "kind"),
-        (msgpack.packb({"v": 1, "k": "report", "robot": "r1"}), "field"),
-        (GOLDEN_REPORT[:-3], "malformed"),
+        (msgpack.packb({"v": 1, "k": "reply"}), "version"),
+        (msgpack.packb({"k": "reply"}), "version"),
+        (msgpack.packb({"v": True, "k": "reply"}), "version"),  # True == 1 in Python
+        (msgpack.packb({"v": 1.0, "k": "reply"}), "version"),
+        (msgpack.packb({"v": codec.VERSION, "k": "inbox"}), "kind"),
+        (msgpack.packb({"v": codec.VERSION, "k": "reply", "robot": "r1"}), "field"),
+        (GOLDEN_REPLY[:-3], "malformed"),
         (b"\x00" * (codec.MAX_PAYLOAD + 1), "oversized"),
     ],
 )
 def test_bad_payloads_are_rejected_with_their_reason(payload, reason):
     with pytest.raises(codec.CodecError) as info:
-        codec.decode_report(payload)
+        codec.decode_reply(payload)
     assert info.value.reason == reason
 
 
@@ -164,7 +164,7 @@ def test_event_extras_are_typed_and_cannot_stand_in_for_fields():
     for extra in ({"tick": "zz"}, {"robot": "r2"}, {"rejections": 5}, {"rejections": {"x": -1}}, {"rejections": {"x": 1.5}},
                   {"timing": {"p50_ms": float("nan")}}, {"rejections": {"x": True}}, {"colour": {}}):
         with pytest.raises(codec.CodecError) as info:
-            codec.decode_event(msgpack.packb({"v": 1, "k": "event", "tick": 4, "kind": "k", "robot": "r1", "text": "", "extra": extra}))
+            codec.decode_event(msgpack.packb({"v": codec.VERSION, "k": "event", "tick": 4, "kind": "k", "robot": "r1", "text": "", "extra": extra}))
         assert info.value.reason == "field", extra
 
 
@@ -176,7 +176,7 @@ def test_a_fix_that_claims_success_without_a_finite_pose_is_rejected():
 
 
 DECODERS = [
-    codec.decode_inbox, codec.decode_inboxes, codec.decode_report, codec.decode_burst, codec.decode_pose, codec.decode_truth,
+    codec.decode_inbox, codec.decode_inboxes, codec.decode_reply, codec.decode_burst, codec.decode_pose, codec.decode_truth,
     codec.decode_spec, codec.decode_status, codec.decode_event, codec.decode_control,
 ]
 
@@ -203,7 +203,7 @@ def test_no_decoder_raises_anything_but_codec_error_on_arbitrary_bytes(payload):
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.sampled_from([GOLDEN_REPORT, GOLDEN_BURST, GOLDEN_INBOX, GOLDEN_POSE]).flatmap(_mutated))
+@given(st.sampled_from([GOLDEN_REPLY, GOLDEN_BURST, GOLDEN_INBOX, GOLDEN_POSE]).flatmap(_mutated))
 def test_no_decoder_raises_anything_but_codec_error_on_mutated_fields(data):
     payload = msgpack.packb(data, use_bin_type=True)
     for decode in DECODERS:

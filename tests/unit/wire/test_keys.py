@@ -7,7 +7,7 @@ def test_every_key_starts_with_the_run_and_parses_back():
     keys = Keys("run1")
     cases = {
         keys.rx("r1"): ("rx", "r1"),
-        keys.report("r1"): ("report", "r1"),
+        keys.reply("r1"): ("reply", "r1"),
         keys.tx(3, "B"): ("tx", "3", "B"),
         keys.pose("r2"): ("pose", "r2"),
         keys.spec("A"): ("spec", "A"),

@@ -23,12 +23,12 @@ def drive(scenario, ticks):
     inboxes = world.initial_inboxes()
     log = []
     for _ in range(ticks):
-        reports = {}
+        replies = {}
         for rid, program in programs.items():
             step = program.step(inboxes[rid])
-            reports[rid] = step.report
-            log.append((world.tick, rid, step.report, step.pose))
-        inboxes = world.step(reports)
+            replies[rid] = step.reply
+            log.append((world.tick, rid, step.reply, step.pose))
+        inboxes = world.step(replies)
     return world, programs, log
 
 
@@ -37,7 +37,7 @@ def test_an_agent_never_listens_in_a_tick_it_moves_in():
     _, _, log = drive(scenario, 1500)
     moving = [(t, rid, r) for t, rid, r, _ in log if r.command != (0.0, 0.0)]
     assert moving, "the agents never moved"
-    assert all(report.channel == RADIO_OFF for _, _, report in moving)
+    assert all(reply.channel == RADIO_OFF for _, _, reply in moving)
 
 
 def test_an_agent_cycles_through_the_beacon_channels_in_order_then_fixes():
@@ -55,11 +55,11 @@ def test_random_moves_never_exceed_the_step_cap():
     dt = scenario.dt_s
     travelled = {}
     fix_count = {}
-    for _, rid, report, pose in log:
+    for _, rid, reply, pose in log:
         if pose is not None:
             fix_count[rid] = fix_count.get(rid, 0) + 1
         key = (rid, fix_count.get(rid, 0))
-        travelled[key] = travelled.get(key, 0.0) + report.command[0] * dt
+        travelled[key] = travelled.get(key, 0.0) + reply.command[0] * dt
     assert max(travelled.values()) <= 0.5 + 1e-9
 
 
@@ -107,7 +107,7 @@ def test_static_agents_do_not_move():
     scenario = load_scenario(overrides=['agent.motion.mode="static"', "agent.fixes=3"])
     world, _, log = drive(scenario, 400)
     assert sum(pose is not None for *_, pose in log) == 6  # both agents made their three fixes
-    assert all(report.command == (0.0, 0.0) for _, _, report, _ in log)
+    assert all(reply.command == (0.0, 0.0) for _, _, reply, _ in log)
     for robot in scenario.robots:
         assert tuple(world.poses[world.index[robot.id], :3]) == robot.position
 
@@ -128,17 +128,17 @@ def test_commitments_are_kept_and_tight():
     scenario = load_scenario(overrides=["agent.fixes=3"])
     _, _, log = drive(scenario, 900)
     by_robot = {}
-    for tick, rid, report, _ in log:
-        by_robot.setdefault(rid, []).append(report)
-    for rid, reports in by_robot.items():
+    for tick, rid, reply, _ in log:
+        by_robot.setdefault(rid, []).append(reply)
+    for rid, replies in by_robot.items():
         promise = None
-        for report in reports:
-            if promise is not None and promise.standing_until >= report.tick:
-                assert report.acts_as(promise), (rid, report.tick, promise)
+        for reply in replies:
+            if promise is not None and promise.committed_until >= reply.tick:
+                assert reply.acts_as(promise), (rid, reply.tick, promise)
             else:
-                promise = report
+                promise = reply
     agent = by_robot["r1"]
-    # K = 100 at 10 packets a tick: the first report cannot change before tick 10.
+    # K = 100 at 10 packets a tick: the first reply cannot change before tick 10.
     assert agent[0].until == 9 and agent[10].channel != agent[9].channel
     assert all(r.until >= 2**40 for r in by_robot["A"])  # a beacon serving commits for good
     moving = [r for r in agent if r.command != (0.0, 0.0)]

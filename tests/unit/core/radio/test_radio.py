@@ -15,7 +15,7 @@ from helpers.scenes import coord, headings
 from swarm.core import radio
 from swarm.core.geometry import basic_layout, enhanced_layout, receiver_positions
 from swarm.core.radio import Channels, LogDistanceModel, Receivers, Transmissions, WebotsModel, receive
-from swarm.core.rng import Stream, name_key
+from swarm.core.rng import Stream, name_word
 
 RSSI, LOSS = Stream(5, "rssi"), Stream(5, "loss")
 
@@ -34,7 +34,7 @@ def transmissions(rows) -> Transmissions:
         slot=np.array(slot, dtype=np.int64),
         power=np.array(power, dtype=float),
         sender=np.array(sender, dtype=np.int64),
-        sender_key=np.array([name_key(n) for n in name], dtype=np.uint64),
+        sender_key=np.array([name_word(n) for n in name], dtype=np.uint64),
     )
 
 
@@ -47,7 +47,7 @@ def receivers(robots) -> Receivers:
         index.append(np.arange(layout.size))
         centre.append(pose[:3])
         channel.append(ch)
-        keys.append(name_key(name))
+        keys.append(name_word(name))
     return Receivers(
         position=np.concatenate(positions),
         owner=np.concatenate(owner),

@@ -11,7 +11,7 @@ import pytest
 
 from swarm.core import world as world_module
 from swarm.core.scenario import load_scenario
-from swarm.core.messages import FOREVER, Burst, Report
+from swarm.core.messages import FOREVER, Burst, Reply
 from swarm.core.radio import DeliveryPlan, DeliveryPlanner
 from swarm.core.world import World
 
@@ -20,13 +20,13 @@ MOTION = SCENARIO.agent.motion
 DT = SCENARIO.dt_s
 
 
-def reports(command, r2_chatters=False):
+def replies(command, r2_chatters=False):
     """Beacons send their bursts, r1 listens to A's channel, r2 sends ``command`` (and, when
     ``r2_chatters``, a packet next to A's channel in A's first slot: in r1's slot sums)."""
-    out = {rid: Report(rid, 0, bursts=(Burst(ch, tuple(range(10)), "beacon", rid),)) for rid, ch in (("A", 1), ("B", 2), ("C", 3))}
-    out["r1"] = Report("r1", 0, channel=1)
+    out = {rid: Reply(rid, 0, bursts=(Burst(ch, tuple(range(10)), "beacon", rid),)) for rid, ch in (("A", 1), ("B", 2), ("C", 3))}
+    out["r1"] = Reply("r1", 0, channel=1)
     chatter = (Burst(2, (0,), "chatter"),) if r2_chatters else ()
-    out["r2"] = Report("r2", 0, bursts=chatter, command=command)
+    out["r2"] = Reply("r2", 0, bursts=chatter, command=command)
     return out
 
 
@@ -34,13 +34,13 @@ def r2_pose(world):
     return world.poses[world.index["r2"]].copy()
 
 
-def step_afresh(world, reports):
+def step_afresh(world, replies):
     """``world.step`` with nothing kept from the tick before (what was on air, the plan, the
     noise drawn ahead, the powers and readings, the inboxes' runs): the reference a world that
     keeps them must match."""
     world._air = world._plan = world._planned_for = world._planner = world._planner_for = None
     world._noise = world._powers = world._read = world._runs = world._runs_for = None
-    return world.step(reports)
+    return world.step(replies)
 
 
 def assert_same_inboxes(kept, fresh, tick):
@@ -56,7 +56,7 @@ def assert_same_inboxes(kept, fresh, tick):
 def test_a_command_within_the_limits_moves_the_robot_exactly():
     world = World(SCENARIO)
     before = r2_pose(world)
-    world.step(reports((MOTION.speed_mps, MOTION.turn_rate_rps)))
+    world.step(replies((MOTION.speed_mps, MOTION.turn_rate_rps)))
     after = r2_pose(world)
     assert world.clamped == []
     assert math.hypot(*(after[:2] - before[:2])) == pytest.approx(MOTION.speed_mps * DT, rel=1e-12)
@@ -67,14 +67,14 @@ def test_a_command_within_the_limits_moves_the_robot_exactly():
 def test_a_command_beyond_the_limits_is_clamped_and_listed(command):
     world = World(SCENARIO)
     before = r2_pose(world)
-    inboxes = world.step(reports(command))
+    inboxes = world.step(replies(command))
     after = r2_pose(world)
     assert world.clamped == [("r2", command)]
     assert math.hypot(*(after[:2] - before[:2])) <= MOTION.speed_mps * DT * (1 + 1e-9)
     assert abs(after[3] - before[3]) <= MOTION.turn_rate_rps * DT * (1 + 1e-9)
     distance, turn = inboxes["r2"].odometry
     assert abs(distance) <= MOTION.speed_mps * DT * 1.1 and abs(turn) <= MOTION.turn_rate_rps * DT * 1.1  # noisy odometry
-    world.step(reports((0.0, 0.0)))
+    world.step(replies((0.0, 0.0)))
     assert world.clamped == []  # per step
 
 
@@ -82,7 +82,7 @@ def test_a_command_beyond_the_limits_is_clamped_and_listed(command):
 def test_a_non_finite_command_is_no_motion_and_listed(command):
     world = World(SCENARIO)
     before = r2_pose(world)
-    inboxes = world.step(reports(command))
+    inboxes = world.step(replies(command))
     assert np.array_equal(r2_pose(world), before) and inboxes["r2"].odometry == (0.0, 0.0)
     assert [robot for robot, _ in world.clamped] == ["r2"]
 
@@ -92,7 +92,7 @@ def test_a_runaway_command_cannot_poison_another_robots_readings():
     # the NaN power of its chatter (leaking into channel 1) into r1's slot sums.
     world = World(SCENARIO)
     for _ in range(300):
-        inboxes = world.step(reports((1e308, 1e308), r2_chatters=True))
+        inboxes = world.step(replies((1e308, 1e308), r2_chatters=True))
         assert np.all(np.isfinite(inboxes["r1"].readings)) and inboxes["r1"].readings.shape == (10, 5)
     assert np.all(np.isfinite(world.poses))
 
@@ -100,19 +100,19 @@ def test_a_runaway_command_cannot_poison_another_robots_readings():
 @pytest.mark.parametrize("scenario", [load_scenario(), SCENARIO, load_scenario(overrides=["radio.sir_threshold_db=3.0"])],
                          ids=["isolated", "leaking", "sir"])
 def test_a_kept_delivery_plan_gives_the_readings_of_a_fresh_one_and_is_remade_on_any_change(scenario):
-    # World keeps what the reports put on air, its delivery plan, noise drawn ahead for as long
-    # as every report commits to, and the inboxes' runs. A twin world makes everything afresh
+    # World keeps what the replies put on air, its delivery plan, noise drawn ahead for as long
+    # as every reply commits to, and the inboxes' runs. A twin world makes everything afresh
     # every tick; every inbox of the two must be identical through channel switches, new
     # packets (r2's chatter shares B's slot: slot sums, and SIR losses), a listener driving
-    # within a commitment, and a robot leaving (its report still sent) and coming back.
+    # within a commitment, and a robot leaving (its reply still sent) and coming back.
     def script(tick):
         moving = tick in (5, 6) or tick >= 9
-        out = reports((MOTION.speed_mps, 1.0) if moving else (0.0, 0.0), r2_chatters=4 <= tick <= 6)
+        out = replies((MOTION.speed_mps, 1.0) if moving else (0.0, 0.0), r2_chatters=4 <= tick <= 6)
         if tick in (5, 6):  # as many packets, in another slot, then on another channel
             out["r2"] = dataclasses.replace(out["r2"], bursts=(Burst(2 if tick == 5 else 3, (1,), "chatter"),))
         for beacon in "ABC":
             out[beacon] = dataclasses.replace(out[beacon], tick=tick, until=FOREVER)
-        out["r1"] = Report("r1", tick, channel=1, until=2) if tick < 3 else Report("r1", tick, channel=2, until=19)
+        out["r1"] = Reply("r1", tick, channel=1, until=2) if tick < 3 else Reply("r1", tick, channel=2, until=19)
         out["r2"] = dataclasses.replace(out["r2"], tick=tick, until=3 if tick < 4 else tick)
         if tick >= 8:  # back: r2 listens to C and drives on, committed to the end
             out["r2"] = dataclasses.replace(out["r2"], channel=3, until=19)
@@ -138,7 +138,7 @@ def test_a_kept_delivery_plan_gives_the_readings_of_a_fresh_one_and_is_remade_on
             kept_world.remove("r2"), fresh_world.remove("r2")
         if tick == 8:
             kept_world.rejoin("r2"), fresh_world.rejoin("r2")
-        reports_now = script(tick)  # r2's report of tick 7 too, when it is gone: ignored
+        reports_now = script(tick)  # r2's reply of tick 7 too, when it is gone: ignored
         with mock.patch.object(DeliveryPlanner, "plan", counted), mock.patch.object(DeliveryPlan, "noise", noise):
             kept = kept_world.step(reports_now)
         assert_same_inboxes(kept, step_afresh(fresh_world, reports_now), tick)
@@ -161,15 +161,15 @@ def test_powers_are_read_once_while_the_plans_robots_stand_still_and_again_once_
     # read once, with the noise of all ten ticks. Ticks 10-19: r2 chatters as it drives, in
     # A's first slot; on a channel nobody hears (isolated packets) nothing changes, but next
     # to A's channel, with leak, r1's slot sums depend on where r2 is: powers and readings
-    # every tick. Tick 20: r2 stops and falls silent; at 25 r1's new report (the same channel)
+    # every tick. Tick 20: r2 stops and falls silent; at 25 r1's new reply (the same channel)
     # starts it driving: tick 25 is read from the block, where r1 still is, then every tick
     # afresh. A twin world that makes everything afresh each tick gives the same inboxes.
     def script(tick):
-        out = reports((MOTION.speed_mps, 1.0) if tick < 20 else (0.0, 0.0))
+        out = replies((MOTION.speed_mps, 1.0) if tick < 20 else (0.0, 0.0))
         for beacon in "ABC":
             out[beacon] = dataclasses.replace(out[beacon], tick=tick, until=FOREVER)
         until = 9 if tick < 10 else 19 if tick < 20 else 29
-        out["r1"] = Report("r1", tick, channel=1, until=until, command=(0.5, 0.0) if tick >= 25 else (0.0, 0.0))
+        out["r1"] = Reply("r1", tick, channel=1, until=until, command=(0.5, 0.0) if tick >= 25 else (0.0, 0.0))
         chatter = (Burst(chatter_channel, (0,), "chatter"),) if 10 <= tick < 20 else ()
         out["r2"] = dataclasses.replace(out["r2"], tick=tick, bursts=chatter, until=until)
         return out
@@ -204,14 +204,14 @@ def test_inboxes_follow_sir_losses_that_come_and_go_within_one_plan():
     # back: below the SIR threshold of -3 dB that packet of B's is lost at r1, then heard again,
     # all under one plan. A tick with losses must not lend its inboxes' runs to another.
     scenario = load_scenario(overrides=["radio.sir_threshold_db=-3.0"])
-    beacons = {rid: Report(rid, 0, bursts=(Burst(ch, tuple(range(10)), "beacon", rid),), until=FOREVER)
+    beacons = {rid: Reply(rid, 0, bursts=(Burst(ch, tuple(range(10)), "beacon", rid),), until=FOREVER)
                for rid, ch in (("A", 1), ("B", 2), ("C", 3))}
-    listening = Report("r1", 0, channel=2, until=FOREVER)
+    listening = Reply("r1", 0, channel=2, until=FOREVER)
     kept_world, fresh_world = World(scenario), World(scenario)
     heard_b = []
     for tick in range(240):
         v = MOTION.speed_mps if tick < 120 else -MOTION.speed_mps
-        reports_now = {**beacons, "r1": listening, "r2": Report("r2", tick, bursts=(Burst(2, (0,), "chatter"),), command=(v, 0.0))}
+        reports_now = {**beacons, "r1": listening, "r2": Reply("r2", tick, bursts=(Burst(2, (0,), "chatter"),), command=(v, 0.0))}
         kept = kept_world.step(reports_now)
         assert_same_inboxes(kept, step_afresh(fresh_world, reports_now), tick)
         heard_b.append(sum(source.count for source in kept["r1"].sources if source.role == "B"))
@@ -221,13 +221,13 @@ def test_inboxes_follow_sir_losses_that_come_and_go_within_one_plan():
 
 
 def test_announced_coordinates_reach_the_inboxes_bit_for_bit_and_may_be_arrays():
-    # Reports equal by == (0.0 == -0.0 == 0) put the same packets on air; the inboxes must still
+    # Replies equal by == (0.0 == -0.0 == 0) put the same packets on air; the inboxes must still
     # carry exactly what each tick's bursts announce. Announcing an array is no error either.
     kept_world, fresh_world = World(load_scenario()), World(load_scenario())
     for tick, announced in enumerate([(0.0, 0.0, 0.0), (-0.0, 0.0, 0.0), (0, 0, 0), np.array([1.0, 2.0, 0.0]), (1.0, 2.0, 0.0)]):
-        reports_now = {rid: Report(rid, tick, bursts=(Burst(ch, tuple(range(10)), "beacon", rid, coordinates=announced),), until=FOREVER)
+        reports_now = {rid: Reply(rid, tick, bursts=(Burst(ch, tuple(range(10)), "beacon", rid, coordinates=announced),), until=FOREVER)
                        for rid, ch in (("A", 1), ("B", 2), ("C", 3))}
-        reports_now.update(r1=Report("r1", tick, channel=1, until=FOREVER), r2=Report("r2", tick, channel=2, until=FOREVER))
+        reports_now.update(r1=Reply("r1", tick, channel=1, until=FOREVER), r2=Reply("r2", tick, channel=2, until=FOREVER))
         kept = kept_world.step(reports_now)
         assert repr(kept["r1"].coordinates["A"]) == repr(announced)
         assert_same_inboxes(kept, step_afresh(fresh_world, reports_now), tick)
@@ -235,13 +235,13 @@ def test_announced_coordinates_reach_the_inboxes_bit_for_bit_and_may_be_arrays()
 
 
 def test_a_burst_of_another_kind_is_sent_at_its_own_power():
-    # Same channel, same slot, every tick a new report: only the kind changes, and with it the
+    # Same channel, same slot, every tick a new reply: only the kind changes, and with it the
     # transmit power (chatter at a quarter of a beacon's here).
     scenario = load_scenario(overrides=["chatter.tx_power=0.25"])
     kept_world, fresh_world = World(scenario), World(scenario)
     for tick in range(4):
         kind = "chatter" if tick % 2 else "beacon"
-        reports_now = {"A": Report("A", tick, bursts=(Burst(1, (0,), kind, "A"),), until=FOREVER),
-                       "r1": Report("r1", tick, channel=1, until=FOREVER)}
+        reports_now = {"A": Reply("A", tick, bursts=(Burst(1, (0,), kind, "A"),), until=FOREVER),
+                       "r1": Reply("r1", tick, channel=1, until=FOREVER)}
         kept = kept_world.step(reports_now)
         assert_same_inboxes(kept, step_afresh(fresh_world, reports_now), tick)
