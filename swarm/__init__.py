@@ -1,7 +1,8 @@
 """rssi-swarm: robot swarms that localize themselves in one global frame from RSSI alone.
 
-The public API is curated here; the submodules hold the pure core (``geometry``, ``radio``,
-``estimators``, ``crlb``, ``config``, ``world``, ``protocol``, ``sim``) and the process shells.
+The public API is curated here. ``swarm.core`` holds the pure core (geometry, radio, estimators,
+crlb, scenario, world, programs, the batch simulator), ``swarm.wire`` the wire boundary (keys,
+codec, bus) and ``swarm.runtime`` what every process shares; the processes live in ``services``.
 Names are imported on first use, so a robot process that needs only its program and the bus
 does not pay for the rest (memory per process matters at 64+ processes).
 """
@@ -11,24 +12,24 @@ from importlib import import_module
 __version__ = "0.1.0"
 
 _EXPORTS = {
-    "BatchResult": "sim",
-    "BeaconObservation": "estimators",
-    "Bound": "crlb",
-    "Fix": "estimators",
-    "FixRecord": "evaluate",
-    "Layout": "geometry",
-    "LogDistanceModel": "radio",
-    "Measurement": "estimators",
-    "Scenario": "config",
-    "ScenarioError": "config",
-    "WebotsModel": "radio",
-    "basic_layout": "geometry",
-    "beacon_frame": "geometry",
-    "enhanced_layout": "geometry",
-    "get_estimator": "estimators",
-    "load_scenario": "config",
-    "parse_scenario": "config",
-    "run_batch": "sim",
+    "BatchResult": "core.sim",
+    "BeaconObservation": "core.estimators",
+    "Bound": "core.crlb",
+    "Fix": "core.estimators",
+    "FixRecord": "core.evaluate",
+    "Layout": "core.geometry",
+    "LogDistanceModel": "core.radio",
+    "Measurement": "core.estimators",
+    "Scenario": "core.scenario",
+    "ScenarioError": "core.scenario",
+    "WebotsModel": "core.radio",
+    "basic_layout": "core.geometry",
+    "beacon_frame": "core.geometry",
+    "enhanced_layout": "core.geometry",
+    "get_estimator": "core.estimators",
+    "load_scenario": "core.scenario",
+    "parse_scenario": "core.scenario",
+    "run_batch": "core.sim",
 }
 
 __all__ = sorted(_EXPORTS)
