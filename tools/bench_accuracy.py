@@ -1,6 +1,6 @@
 """Monte-Carlo accuracy of the localizers against the Cramer-Rao bound of their setting.
 
-The paper's protocol (DESIGN.md sections 2 and 3): beacons A (0, 0, 0), B (4, 0, 0),
+The paper's protocol, as the batch simulator runs it: beacons A (0, 0, 0), B (4, 0, 0),
 C (2, 3.464, 0) (equilateral triangle, 4 m side; this is already the beacons' global frame),
 the enhanced receiver layout of radius r = 0.2 m, K = 100 packets per beacon and receiver.
 Every trial draws a robot pose (z = 0) uniformly in a region, at least ``MARGIN_M`` = 0.5 m
@@ -88,7 +88,7 @@ protocol matches all three figures to the precision quoted: poses inside the tri
 noise on the distance (``d (1 + sigma n)`` per packet: twice the Webots range error
 ``sigma d / 2``, so every bound doubles), 0.47, 0.14-0.15 and 0.015 m. So the issue's poses
 are inside the triangle, which is why its targets are checked there; its noise is not the
-project's radio model (DESIGN.md: Webots ``S (1 + sigma n)``), so the bench keeps the Webots
+project's radio model (the Webots receiver's ``S (1 + sigma n)``), so the bench keeps the Webots
 noise, under which the triangle's bounds are half the issue's figures. Over the arena the far
 poses dominate the robot-only RMS (0.180 m; 0.127 m averaged per fix, median 0.07 m), and the
 centre receiver alone would give a known-beacon bound of 0.021 m, sqrt(5) x ours (the five

@@ -6,13 +6,14 @@ For each N it measures, side by side in one run on this machine:
   recorder on) over ``--transport`` (default ``embedded``: the medium's session is the router);
 - ``null``: N processes that only answer the tick (decode the Inbox, encode a Reply) over the
   same transport, driven by this process (with ``--transport router`` that is the naive one);
-- ``naive``: the same null swarm through a separate router process (one put per robot per tick),
-  the baseline of notes/library-facts.md.
+- ``naive``: the same null swarm through a separate router process (one put per robot per tick,
+  the driver waiting for all N answers before the next tick): the plain lockstep pattern over
+  Zenoh, the baseline to beat.
 
 Figures: ticks per second, real-time factor (sim seconds per wall second), tick latency p50/p99
 (inboxes sent -> every reply in), CPU seconds per robot-tick, RSS per robot process, and for the
 runtime the start time (launch -> every process up), each robot's PSS (its share of pages it
-shares with the other robots: they are forked by one spawner, see swarm/spawner.py) and the
+shares with the other robots: they are forked by one spawner, see services/spawner.py) and the
 medium's and the recorder's RSS; plus the ratios runtime/null and null/naive.
 Timing figures belong here, never in tests (the machine is shared and noisy).
 

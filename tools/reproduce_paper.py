@@ -1,7 +1,7 @@
 """Reproduce the seed paper's three experiments in the batch simulator.
 
 Lentzas & Vrakas, "From Robot Self-Localization to Global-Localization: An RSSI Based
-Approach" (AREA 2023), section "Experimental Results" (DESIGN.md section 2):
+Approach" (AREA 2023), section "Experimental Results":
 
 - noise sweep (``paper-noise``): one robot, 10 fixes with random moves, noise 0 and 10..50 %;
 - distance (``paper-distance``): the robot walks away from beacons A and B along their
