@@ -10,17 +10,22 @@ pid, session id (``setsid``), log file and exit code, and it dies with the spawn
 The spawner forks only while it is single-threaded: ``fork`` copies only the calling thread, so
 a thread holding a lock at that moment would leave the child deadlocked. Zenoh starts its
 threads with the first session (the spawner opens none), and OpenBLAS is told to start none
-(``OPENBLAS_NUM_THREADS=1``, set by :class:`services.launcher.Spawner`; robots do only tiny linear
-algebra).
+(``OPENBLAS_NUM_THREADS=1``, set by :class:`services.launcher.spawner_client.Spawner`; robots do
+only tiny linear algebra).
+
+It is started as ``python -m services.spawner`` (never through the command line: the robots it
+forks carry only what this module imports), and each child runs its command line through the
+process table of :mod:`swarm.processes`, which the ``swarm`` command line uses too.
 
 Protocol, one JSON object per line. Launcher -> spawner (stdin): ``{"name", "argv", "log"}``,
-fork ``swarm <argv>`` with stdout and stderr appended to ``log``. Spawner -> launcher (stdout):
-``{"name", "pid"}`` (or ``{"name", "error"}``) for each request, and ``{"pid", "exit_code"}``
-when a child ends (``exit_code`` as :mod:`subprocess` reports it: negative for a signal). When
-its stdin closes, the spawner stops the children it still has (SIGTERM, then SIGKILL after
-``STOP_GRACE_S``), reports their exit codes and exits. The launcher's end is
-:class:`services.launcher.Spawner`; this module holds only what the spawner process (and so every
-robot) imports.
+fork a process running ``swarm <argv>`` (a command of :data:`swarm.processes.PROCESSES`, such as
+``robot --run R --id r1 ...``) with stdout and stderr appended to ``log``. Spawner -> launcher
+(stdout): ``{"name", "pid"}`` (or ``{"name", "error"}``) for each request, and
+``{"pid", "exit_code"}`` when a child ends (``exit_code`` as :mod:`subprocess` reports it:
+negative for a signal). When its stdin closes, the spawner stops the children it still has
+(SIGTERM, then SIGKILL after ``STOP_GRACE_S``), reports their exit codes and exits. The
+launcher's end is :class:`services.launcher.spawner_client.Spawner`; this module holds only
+what the spawner process (and so every robot) imports.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ import sys
 import time
 import traceback
 
+from swarm.runtime.exits import ExitCode
 from swarm.runtime.process import STOP_GRACE_S, die_with_parent
 
 
@@ -41,10 +47,10 @@ from swarm.runtime.process import STOP_GRACE_S, die_with_parent
 
 
 def preload() -> None:
-    """Import what every robot runs, once, before the first fork: the command line, the robot
+    """Import what every robot runs, once, before the first fork: the process table, the robot
     process and the default localizer (another one loads in the robot that uses it)."""
-    from swarm import cli
-    from services import robot as node  # noqa: F401
+    from swarm import processes  # noqa: F401
+    from services import robot  # noqa: F401
     from swarm.core.estimators import get_estimator
 
     get_estimator("paper")
@@ -79,7 +85,7 @@ def serve_spawner() -> int:
             if not data:
                 for pid, code in _stop_children(children):
                     reply({"pid": pid, "exit_code": code})
-                return 0
+                return ExitCode.OK
             pending += data
             *lines, pending = pending.split(b"\n")
             for line in lines:
@@ -132,7 +138,7 @@ def _stop_children(children: set[int]) -> list[tuple[int, int]]:
 
 
 def _fork(argv: list[str], log: str, close: tuple[int, ...]) -> int:
-    """Fork a child that runs ``swarm <argv>``; the parent gets its pid."""
+    """Fork a child that runs the process ``argv`` names (``robot ...``); the parent gets its pid."""
     threads = len(os.listdir("/proc/self/task"))  # native threads too, not only Python's
     if threads != 1:  # see the module docstring
         raise OSError(f"the spawner has {threads} threads; it forks only with one")
@@ -155,7 +161,7 @@ def _fork(argv: list[str], log: str, close: tuple[int, ...]) -> int:
         os.read(ready_r, 1)  # until the child has its own session and its parent-death signal
         os.close(ready_r)
         return pid
-    code = 1
+    code = ExitCode.FAILED
     try:
         os.close(ready_r)
         die_with_parent(spawner)
@@ -171,12 +177,12 @@ def _fork(argv: list[str], log: str, close: tuple[int, ...]) -> int:
         os.dup2(log_fd, 2)
         os.close(devnull)
         os.close(log_fd)
-        from swarm import cli
+        from swarm import processes
 
         sys.argv = ["swarm", *argv]
-        code = cli.main(argv)
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        code = processes.main(argv)
+    except SystemExit as exc:  # argparse's usage errors (2) and --help (0)
+        code = exc.code if isinstance(exc.code, int) else (ExitCode.OK if exc.code is None else ExitCode.FAILED)
     except BaseException:  # the child must reach os._exit: never return into the spawner's loop
         traceback.print_exc()
     finally:
@@ -187,3 +193,7 @@ def _fork(argv: list[str], log: str, close: tuple[int, ...]) -> int:
             except (OSError, ValueError):
                 pass
         os._exit(code)
+
+
+if __name__ == "__main__":
+    raise SystemExit(serve_spawner())

@@ -38,9 +38,9 @@ def test_each_boundary_library_is_imported_by_one_module(module):
 
 
 def robot_import_closure() -> set[str]:
-    """``sys.modules`` of the spawner before its first fork (``swarm spawner``): what every robot
-    forked from it carries."""
-    code = ("import json, sys; import swarm.cli; from services.spawner import preload; preload();"
+    """``sys.modules`` of the spawner before its first fork (``python -m services.spawner``):
+    what every robot forked from it carries."""
+    code = ("import json, sys; from services.spawner import preload; preload();"
             "print(json.dumps(sorted(sys.modules)))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
     return set(json.loads(out.stdout))
@@ -48,8 +48,10 @@ def robot_import_closure() -> set[str]:
 
 def test_a_robot_process_imports_no_recorder_no_openssl_and_no_unused_localizer():
     modules = robot_import_closure()
-    assert {"services.robot", "swarm.core.programs", "services.spawner", "swarm.core.estimators.paper"} <= modules
+    assert {"services.robot", "swarm.core.programs", "services.spawner", "swarm.processes",
+            "swarm.core.estimators.paper"} <= modules
     forbidden = {
+        "swarm.cli",  # a robot runs through the process table, never the whole command line
         "rerun", "services.recorder",  # only the recorder logs
         "_hashlib", "ssl",  # OpenSSL
         "tempfile", "shutil", "subprocess",  # importlib.resources, security's key generation
