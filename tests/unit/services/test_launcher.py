@@ -1,5 +1,5 @@
 """services.launcher's checks made before and while processes start, and how a host's prefix is
-read (the runs themselves: integration)."""
+read (the plan: test_launch_plan.py; the runs themselves: integration)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,14 @@ import socket
 
 import pytest
 
-from swarm.cli import main
+from services.launcher.faults import FaultSchedule
 from services.launcher.hosts import HostConfig
-from services.launcher import Launcher
+from services.launcher.summary import run_exit_code
+from services.launcher.supervision import wait_listening
+from swarm.cli import build_parser, main
+from swarm.core.scenario import FaultConfig
+from swarm.processes import bus_config, router_config
+from swarm.runtime.exits import ExitCode
 from swarm.runtime.process import OutputPathError, writable_output
 
 
@@ -66,11 +71,11 @@ def test_the_listener_wait_reads_every_endpoint_form(family, host, form):
         pytest.skip(f"no {host} here: {exc}")
     with listening:
         listening.listen()
-        Launcher._wait_listening(_Running, form.format(port=listening.getsockname()[1]), timeout_s=5)
+        wait_listening(_Running, form.format(port=listening.getsockname()[1]), timeout_s=5)
 
 
 def test_the_listener_wait_leaves_an_endpoint_it_cannot_read_to_the_bus():
-    Launcher._wait_listening(_Running, "unixsock-stream//tmp/router.sock", timeout_s=0)
+    wait_listening(_Running, "unixsock-stream//tmp/router.sock", timeout_s=0)
 
 
 def test_batch_says_incomplete_like_launch_and_checks_its_output_first(tmp_path, capsys):
@@ -87,3 +92,53 @@ def test_a_pace_must_be_a_finite_factor_above_zero(factor, capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(["launch", "--realtime", factor])
     assert exit_info.value.code == 2 and "--realtime" in capsys.readouterr().err
+
+
+def test_launch_joins_a_running_router_only_on_one_host_and_says_so_in_its_help(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["launch", "--help"])
+    assert exit_info.value.code == 0 and "--router ENDPOINT" in capsys.readouterr().out
+    for other in (["--transport", "embedded"], ["--hosts", "hosts.toml"]):
+        with pytest.raises(SystemExit) as exit_info:
+            main(["launch", "--router", "tcp/127.0.0.1:7447", *other])
+        assert exit_info.value.code == 2 and "--router" in capsys.readouterr().err
+
+
+def test_a_secured_run_cannot_join_a_router_it_did_not_start(tmp_path, capsys):
+    # That router knows neither the run's passwords nor its certificates: refused before anything starts.
+    code = main(["launch", "--router", "tcp/127.0.0.1:7447", "--set", "security.enabled=true",
+                 "--record", str(tmp_path / "s.rrd")])
+    assert code == ExitCode.USAGE
+    assert "security" in capsys.readouterr().err and not (tmp_path / "s.rrd").exists()
+
+
+def test_every_session_reads_its_user_and_password_from_its_credentials_file(tmp_path):
+    credentials = tmp_path / "r1.credentials.json"
+    credentials.write_text('{"user": "r1", "password": "secret"}')
+    given = ["--credentials", str(credentials)]
+    robot = build_parser().parse_args(["robot", "--run", "x", "--id", "r1", *given])
+    router = build_parser().parse_args(["router", *given])
+    medium = build_parser().parse_args(["medium", "--run", "x", "--listen", "tcp/127.0.0.1:7447", *given])
+    configs = [bus_config(robot), router_config(router, ("tcp/127.0.0.1:7447",)),
+               router_config(medium, (medium.listen,))]
+    assert [(c.user, c.password) for c in configs] == [("r1", "secret")] * 3
+    assert bus_config(build_parser().parse_args(["robot", "--run", "x", "--id", "r1"])).user is None
+
+
+def test_the_fault_schedule_gives_each_fault_once_in_tick_order():
+    kill, pause, resume = FaultConfig(30, "kill", "r1"), FaultConfig(10, "pause", "B"), FaultConfig(10, "resume", "B")
+    schedule = FaultSchedule([kill, pause, resume])
+    assert schedule.due(9) == []
+    assert schedule.due(12) == [pause, resume]  # one tick's faults in the scenario's order
+    assert schedule.due(12) == []
+    assert schedule.due(1000) == [kill]
+    assert schedule.due(2000) == []
+
+
+@pytest.mark.parametrize(("state", "crashed", "code"), [
+    ("finished", [], ExitCode.OK), ("incomplete", [], ExitCode.INCOMPLETE),
+    ("finished", [{"name": "r2", "kind": "robot", "exit_code": -9}], ExitCode.FAILED),
+    ("aborted", [], ExitCode.FAILED), ("starting", [], ExitCode.FAILED),
+])
+def test_the_launchers_exit_code_says_how_the_run_ended(state, crashed, code):
+    assert run_exit_code(state, crashed) == code

@@ -8,7 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from services.launcher import Spawner, forks_robots, free_port, process_running
+from services.launcher import free_port
+from services.launcher.plan import forks_robots
+from services.launcher.spawner_client import Spawner, process_running
 
 
 @pytest.fixture
@@ -36,11 +38,11 @@ def router_argv() -> list[str]:
 
 
 def test_a_child_runs_the_command_line_and_reports_its_exit_code(spawner, tmp_path):
-    ok = spawner.spawn("help", ["batch", "--help"], tmp_path / "help.log")
+    ok = spawner.spawn("help", ["robot", "--help"], tmp_path / "help.log")
     bad = spawner.spawn("bad", ["robot"], tmp_path / "bad.log")  # --id is required: usage error
     assert ok.wait(30) == 0
     assert bad.wait(30) == 2
-    assert "usage: swarm batch" in (tmp_path / "help.log").read_text()
+    assert "usage: swarm robot" in (tmp_path / "help.log").read_text()
     assert "--id" in (tmp_path / "bad.log").read_text()
 
 
@@ -97,6 +99,6 @@ def test_a_spawner_that_is_gone_refuses_new_children(tmp_path):
     spawner.popen.wait()
     try:
         with pytest.raises(RuntimeError, match="spawner"):
-            spawner.spawn("late", ["batch", "--help"], tmp_path / "late.log")
+            spawner.spawn("late", ["robot", "--help"], tmp_path / "late.log")
     finally:
         spawner.close()

@@ -1,0 +1,158 @@
+"""What the launcher learns of a run as it goes, and the summary it writes (``--summary PATH``).
+
+:class:`Progress` follows the medium's status (state, tick, fixes counted per robot, why it
+ended) and the run's events. :class:`FixScoring` is the launcher's one place that scores fixes:
+each fix a robot publishes, against the truth the medium publishes. :func:`run_summary` is the
+summary's JSON, :func:`run_exit_code` the launcher's exit code.
+
+The summary's keys: ``scenario``, ``source``, ``overrides``, ``seed``, ``run_id``; ``state``
+(``finished``, ``incomplete``, ``aborted``, ...) and ``detail``; ``ticks`` run, ``sim_time_s``,
+``wall_time_s``; ``record`` (the .rrd path); ``versions`` of the packages that ran; ``robots``
+(id and role); ``fixes`` (every scored fix, by tick then robot) and ``per_robot`` (the table
+``swarm launch`` prints); ``processes`` (name, kind, pid, exit code of each, spawners too),
+``restarted`` and ``crashed``; ``events``; ``rejections`` (bad input refused anywhere, per kind)
+and ``rejections_by_source``; the medium's ``timing``; and ``logs``, the log folder.
+"""
+
+from __future__ import annotations
+
+import platform
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from swarm.core.evaluate import FixRecord, FixScorer, per_robot_table
+from swarm.core.messages import PublishedFix
+from swarm.core.scenario import Scenario
+from swarm.runtime.exits import ExitCode
+
+if TYPE_CHECKING:
+    import numpy as np
+
+
+@dataclass
+class Progress:
+    """What the launcher knows of the run so far."""
+
+    state: str = "starting"
+    tick: int = 0
+    fixes: dict[str, int] = field(default_factory=dict)  # fixes the medium counted, per robot
+    detail: str = ""
+    events: list[dict] = field(default_factory=list)
+    rejections: dict[str, dict[str, int]] = field(default_factory=dict)  # per source, per kind
+    timing: dict[str, float] = field(default_factory=dict)
+
+    def update(self, status: dict) -> None:
+        """Take the medium's latest status."""
+        self.state, self.tick = status["state"], status["tick"]
+        self.fixes, self.detail = status["fixes"], status["detail"]
+
+    def add_event(self, source: str, event: dict) -> None:
+        """Take an event from ``source`` (a robot, or the medium): its rejection counts replace
+        that source's, and the medium's closing event carries the run's timing."""
+        self.events.append(event)
+        if event.get("rejections"):
+            self.rejections[source] = dict(event["rejections"])
+        if event.get("timing") and source == "medium":
+            self.timing = dict(event["timing"])
+
+
+class FixScoring:
+    """The fixes of the run, scored as they arrive: each published fix against the truth of its
+    tick, both as heard on the bus."""
+
+    def __init__(self, dt_s: float) -> None:
+        self._scorer = FixScorer(dt_s)
+
+    def add_truth(self, tick: int, ids: tuple[str, ...], poses: np.ndarray) -> None:
+        self._scorer.add_truth(tick, ids, poses)
+
+    def add_pose(self, pose: PublishedFix) -> None:
+        self._scorer.add_pose(pose)
+
+    def scored(self, robot: str) -> int:
+        """How many of ``robot``'s fixes are scored."""
+        return self._scorer.scored(robot)
+
+    def has_all(self, counted: dict[str, int]) -> bool:
+        """Whether every fix the medium ``counted`` (per robot) is scored here."""
+        return all(self._scorer.scored(r) >= n for r, n in counted.items())
+
+    @property
+    def records(self) -> list[FixRecord]:
+        """Scored fixes so far, in arrival order."""
+        return self._scorer.records
+
+
+def run_exit_code(state: str, crashed: list[dict]) -> ExitCode:
+    """OK for a finished run, INCOMPLETE for one ``max_ticks`` cut short, FAILED for any other
+    end or when any process died."""
+    if crashed or state not in ("finished", "incomplete"):
+        return ExitCode.FAILED
+    return ExitCode.INCOMPLETE if state == "incomplete" else ExitCode.OK
+
+
+def rejection_totals(by_source: dict[str, dict[str, int]]) -> dict[str, int]:
+    """Input rejected anywhere in the run, per kind."""
+    totals: dict[str, int] = {}
+    for counts in by_source.values():
+        for kind, n in counts.items():
+            totals[kind] = totals.get(kind, 0) + n
+    return totals
+
+
+def versions() -> dict[str, str | None]:
+    """The versions of what ran (None: not installed)."""
+
+    def version(dist: str) -> str | None:
+        try:
+            return metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            return None
+
+    found = {dist: version(dist) for dist in ("rssi-swarm", "eclipse-zenoh", "rerun-sdk", "numpy")}
+    return {**found, "python": platform.python_version()}
+
+
+def run_summary(
+    scenario: Scenario,
+    *,
+    overrides: tuple[str, ...],
+    run_id: str,
+    record: Path,
+    progress: Progress,
+    fixes: list[FixRecord],
+    wall_time_s: float,
+    processes: list[dict],
+    restarted: list[dict],
+    crashed: list[dict],
+    rejections_by_source: dict[str, dict[str, int]],
+    log_dir: Path,
+) -> dict:
+    """The run's summary (module docstring)."""
+    return {
+        "scenario": scenario.name,
+        "source": scenario.source,
+        "overrides": list(overrides),
+        "seed": scenario.seed,
+        "run_id": run_id,
+        "state": progress.state,
+        "detail": progress.detail,
+        "ticks": progress.tick + 1 if progress.state != "starting" else 0,
+        "sim_time_s": progress.tick * scenario.dt_s,
+        "wall_time_s": wall_time_s,
+        "record": str(record),
+        "versions": versions(),
+        "robots": [{"id": r.id, "role": r.role} for r in scenario.robots],
+        "fixes": [r.to_dict() for r in sorted(fixes, key=lambda r: (r.tick, r.robot))],
+        "per_robot": per_robot_table(fixes),
+        "processes": processes,
+        "restarted": restarted,
+        "crashed": crashed,
+        "events": progress.events,
+        "rejections": rejection_totals(rejections_by_source),
+        "rejections_by_source": rejections_by_source,
+        "timing": progress.timing,
+        "logs": str(log_dir),
+    }
