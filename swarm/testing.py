@@ -11,7 +11,13 @@ inject faults, and always tear down.
     assert run.summary["crashed"][0]["name"] == "r2"
 
 Installed as a pytest plugin too: the ``swarm_launch`` fixture starts runs (in ``tmp_path``) and
-stops every one of them when the test ends, pass or fail.
+stops every one of them when the test ends, pass or fail. Runs may share one router, as runs
+sharing a network would: :func:`running_router` (the ``swarm_router`` fixture) starts one that
+belongs to no run, and each run joins it with ``router=ENDPOINT``; nothing but their keys
+(``swarm/<run>/...``) then keeps them apart.
+
+    with running_router(tmp_path) as endpoint, launched(router=endpoint) as a, launched(router=endpoint) as b:
+        ...
 """
 
 from __future__ import annotations
@@ -22,8 +28,10 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from services.launcher import Launcher, free_port
+from services.launcher.plan import ProcessSpec
+from services.launcher.supervision import Supervisor, wait_listening
 from swarm.core.evaluate import FixRecord
-from services.launcher import Launcher
 
 
 class SwarmRun:
@@ -112,6 +120,21 @@ def launched(
         run.stop()
 
 
+@contextmanager
+def running_router(log_dir: str | Path, timeout_s: float = 30.0) -> Iterator[str]:
+    """Start a router of no run on a free loopback port (its log in ``log_dir``); yield its
+    endpoint once it listens, for runs to join (``launched(router=endpoint)``); stop it on exit."""
+    Path(log_dir).mkdir(parents=True, exist_ok=True)
+    supervisor = Supervisor(Path(log_dir))
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = supervisor.start(ProcessSpec("router", "router", ("router", "--listen", endpoint)))
+    try:
+        wait_listening(router, endpoint, timeout_s)
+        yield endpoint
+    finally:
+        supervisor.stop_group([router], terminate=True)
+
+
 try:
     import pytest
 except ImportError:  # the fixture is only for pytest users
@@ -146,3 +169,12 @@ if pytest is not None:
                 failures.append(exc)
         if failures:
             raise failures[0]
+
+    @pytest.fixture
+    def swarm_router(tmp_path):
+        """The endpoint of a router of no run (:func:`running_router`), for runs started with
+        ``swarm_launch(router=swarm_router)``; stopped when the test ends. Ask for it before
+        ``swarm_launch`` (``def test_x(swarm_router, swarm_launch)``): fixtures end in reverse
+        order, so the runs stop while their router still runs."""
+        with running_router(tmp_path / "shared-router") as endpoint:
+            yield endpoint

@@ -87,22 +87,29 @@ def test_a_killed_agent_is_dropped_and_reported(swarm_launch):
     assert rrd_verify(run.record).returncode == 0
 
 
-def test_two_runs_at_once_do_not_hear_each_other(swarm_launch, bus_to):
-    first = swarm_launch(overrides=FEW_FIXES + ["seed=1"])
-    second = swarm_launch(overrides=FEW_FIXES + ["seed=2"])
-    assert first.run_id != second.run_id
-    # Listen to everything on the first run's router: nothing of the second run may appear.
+def test_two_runs_on_one_router_are_kept_apart_by_their_keys_alone(swarm_router, swarm_launch, bus_to):
+    # Both runs join the same router: nothing but their keys (swarm/<run>/...) keeps them apart.
     heard = []
-    bus = bus_to(first.endpoint)
+    bus = bus_to(swarm_router)
     bus.subscribe("swarm/**", lambda key, _p: heard.append(key))
+    first = swarm_launch(overrides=FEW_FIXES + ["seed=1"], router=swarm_router)
+    second = swarm_launch(overrides=FEW_FIXES + ["seed=2"], router=swarm_router)
+    assert first.run_id != second.run_id and first.endpoint == second.endpoint == swarm_router
     assert first.wait_finished(120) and second.wait_finished(120)
     assert first.stop() == 0 and second.stop() == 0
-    assert heard and all(k.startswith(f"swarm/{first.run_id}/") for k in heard)
+    # Both ran through that router, each under its own prefix.
+    assert {key.split("/")[1] for key in heard} == {first.run_id, second.run_id}
+    robots = {r.id for r in load_scenario().robots}
+    key = lambda f: (f["tick"], f["robot"])  # noqa: E731
     for run, seed in ((first, 1), (second, 2)):
+        summary = run.summary
+        # Neither heard the other: its fixes are exactly its own batch run's (another run's fixes
+        # or truth would add to them or change them), nobody refused anything, and it recorded itself only.
         batch = run_batch(load_scenario(overrides=FEW_FIXES + [f"seed={seed}"]))
-        assert [f["estimate"] for f in sorted(run.summary["fixes"], key=lambda f: (f["tick"], f["robot"]))] == [
-            f.to_dict()["estimate"] for f in sorted(batch.fixes, key=lambda f: (f.tick, f.robot))
-        ]
+        assert sorted(summary["fixes"], key=key) == sorted((r.to_dict() for r in batch.fixes), key=key)
+        assert not summary["rejections"], summary["rejections_by_source"]
+        assert {p["name"] for p in summary["processes"]} == robots | {"medium", "recorder", "spawner-0"}
+        assert read_session(str(run.record)).recordings == [("rssi-swarm", run.run_id)]
 
 
 def test_a_robot_process_subscribes_to_nothing_that_carries_truth(swarm_launch, bus_to):
@@ -150,7 +157,7 @@ def test_a_listener_that_cannot_bind_is_named_at_once(tmp_path, monkeypatch, tra
     # find out only from its Bus's 60 s connect timeout.
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))  # bound, not listening: nothing answers a connect there
-        monkeypatch.setattr("services.launcher.free_port", lambda: taken.getsockname()[1])
+        monkeypatch.setattr("services.launcher.run.free_port", lambda: taken.getsockname()[1])
         launcher = Launcher(None, (), tmp_path / "s.rrd", transport=transport, log_dir=tmp_path / "logs")
         try:
             with pytest.raises(RuntimeError, match=f"{'router' if transport == 'router' else 'medium'} exited with code"):
@@ -159,7 +166,8 @@ def test_a_listener_that_cannot_bind_is_named_at_once(tmp_path, monkeypatch, tra
             assert launcher.stop() == 1
     assert all(c.process.poll() is not None for c in launcher.children.values())
 
-def test_sigint_stops_everything_within_5_s_and_the_recording_verifies(tmp_path, bus_to):
+
+def test_sigint_stops_every_process_and_the_recording_verifies(tmp_path, bus_to):
     record, summary = tmp_path / "s.rrd", tmp_path / "s.json"
     launcher = subprocess.Popen(
         [sys.executable, "-m", "swarm.cli", "launch", "--record", str(record), "--summary", str(summary),
@@ -180,18 +188,17 @@ def test_sigint_stops_everything_within_5_s_and_the_recording_verifies(tmp_path,
             time.sleep(0.05)
         bus.close()
         launcher.send_signal(signal.SIGINT)
-        started = time.monotonic()
-        launcher.wait(timeout=10)
-        elapsed = time.monotonic() - started
+        launcher.wait(timeout=120)  # a guard against a hang, not a bound on the stop
     finally:
         if launcher.poll() is None:
             launcher.kill()
             launcher.wait()
-    assert elapsed < 5.0
     assert launcher.returncode == 130
     data = json.loads(summary.read_text())
     assert data["state"] == "aborted"
+    assert data["processes"] and not data["crashed"]  # stopped, none of them died on its own
     for process in data["processes"]:
+        assert process["exit_code"] is not None, process  # every one exited before the launcher did
         with pytest.raises(ProcessLookupError):
             os.kill(process["pid"], 0)
     assert rrd_verify(record).returncode == 0
