@@ -22,7 +22,7 @@ import socket
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from services.launcher.plan import ProcessSpec
@@ -51,11 +51,15 @@ class Child:
     log_path: Path
     stopping: bool = False  # being stopped (or replaced) on purpose: its exit is no crash
     paused: bool = False  # SIGSTOPped: it gets SIGCONT before it is asked to stop
-    name: str = field(init=False)
-    kind: str = field(init=False)  # router | medium | recorder | robot
 
-    def __post_init__(self) -> None:
-        self.name, self.kind = self.spec.name, self.spec.kind
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    @property
+    def kind(self) -> str:
+        """``router``, ``medium``, ``recorder`` or ``robot``."""
+        return self.spec.kind
 
     @property
     def exit_code(self) -> int | None:
