@@ -162,6 +162,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--connect-viewer", default=None, metavar="URL", help="a Rerun viewer's gRPC URL")
     p.add_argument("--rssi-robot", default=None, metavar="ID",
                    help="the robot whose inboxes it records as RSSI (default: the first agent of the first truth)")
+    p.add_argument("--radio-model", default="webots", choices=("webots", "log-distance"),
+                   help="the scenario's radio.model: RSSI is plotted in dB of its linear power, or in its dBm")
 
     p = sub.add_parser("report", help="summarize a recorded session (.rrd) without re-running it")
     p.add_argument("session", help="the .rrd file a run recorded")
@@ -225,7 +227,8 @@ def main(argv: list[str] | None = None) -> int:
             from services.recorder import run_recorder
 
             viewers = _split_connect(args)[1] + ([args.connect_viewer] if args.connect_viewer else [])
-            return run_recorder(args.run, _bus_config(args), args.output, args.dt_s, viewers, args.rssi_robot)
+            return run_recorder(args.run, _bus_config(args), args.output, args.dt_s, viewers, args.rssi_robot,
+                                args.radio_model)
         if args.command == "report":
             from services.report import ReportError, report
 

@@ -311,7 +311,8 @@ class Launcher:
         self.bus.subscribe(self.keys.event("*"), lambda k, p: post("event", k, p))
         self.bus.watch_liveliness(self.keys.alive("*", "*"), lambda k, alive: post("alive", k, alive))
         self.bus.declare_token(self.keys.alive("service", "launcher"))
-        recorder = ["recorder", *common("recorder"), "--output", str(self.record), "--dt-s", repr(self.scenario.dt_s)]
+        recorder = ["recorder", *common("recorder"), "--output", str(self.record), "--dt-s", repr(self.scenario.dt_s),
+                    "--radio-model", self.scenario.radio.model]
         if self.agents:  # named up front: it listens to that robot's inboxes before the first tick
             recorder += ["--rssi-robot", self.agents[0]]
         if self.viewer_url:

@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[2]
 SOURCES = sorted(p for d in ("swarm", "services", "tools") for p in (ROOT / d).rglob("*.py"))
 
 #: third-party module -> the only project module allowed to import it
-OWNERS = {"zenoh": "swarm/wire/bus.py", "msgpack": "swarm/wire/codec.py", "rerun": "services/recorder.py"}
+OWNERS = {"zenoh": "swarm/wire/bus.py", "msgpack": "swarm/wire/codec.py", "rerun": "services/recorder/rrd.py"}
 
 
 def imported_roots(path: Path) -> set[str]:
