@@ -12,7 +12,8 @@ summary holds it:
   summary's format (``FixRecord.to_dict()``);
 - ``--png PATH`` draws one figure of :data:`PNG_SIZE_PX` pixels (matplotlib, Agg backend, the
   ``report`` extra): error per fix per robot, error against the distance from the true
-  position to the nearest beacon, and the arena (beacons, true and estimated positions).
+  position to the nearest beacon, and the arena (beacons, true and estimated positions); each
+  robot in the colour the viewer gives it (:func:`services.recorder.robot_colours`).
 
 This module never imports rerun: reading goes through :func:`services.recorder.read_session`.
 """
@@ -29,7 +30,7 @@ from swarm.runtime.exits import ExitCode
 from swarm.core.evaluate import FixRecord, format_table, per_robot_table
 from swarm.runtime.process import writable_output
 
-from services.recorder import Session, read_session
+from services.recorder import Session, read_session, robot_colours
 
 #: The figure: ``FIGURE_IN`` inches at ``FIGURE_DPI`` dots per inch, so 1500 x 500 pixels.
 FIGURE_IN = (15.0, 5.0)
@@ -142,7 +143,8 @@ def plot(records: list[FixRecord], beacons: dict[str, list[tuple[int, np.ndarray
     FigureCanvasAgg(fig)  # the Agg backend, without pyplot's global state
     per_fix, vs_distance, arena = fig.subplots(1, 3)
     robots = sorted({r.robot for r in records})
-    colours = {robot: f"C{i % 10}" for i, robot in enumerate(robots)}
+    # The viewer's colours: one palette, by robot.
+    colours = {robot: tuple(c / 255.0 for c in rgb) for robot, rgb in robot_colours(robots).items()}
     for robot in robots:
         mine = [r for r in records if r.robot == robot and r.error_m is not None]
         colour = colours[robot]

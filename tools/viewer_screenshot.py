@@ -16,10 +16,10 @@ Prerequisites (Debian/Ubuntu): ``apt-get install xvfb mesa-vulkan-drivers imagem
 - an empty ``XDG_DATA_HOME``: the viewer saves its layouts there, and a saved layout would win
   over the recording's blueprint; ``XDG_RUNTIME_DIR`` (mode 0700) for its sockets.
 
-The viewer plays a recording from its start at about real time (slower on a CPU renderer: a 26 s
-session takes about 45 s), so the capture waits until playback has stopped, that is until
-:data:`STABLE_CAPTURES` consecutive captures are alike (the time panel's cursor moves while it
-plays). ``--at SECONDS`` shows the session as it was at that simulated time: the viewer is given
+A recording whose blueprint does not say otherwise plays from its start, at about real time or
+slower on a CPU renderer (the project's blueprint opens a session at its end), so the capture
+waits until the drawing has settled: :data:`STABLE_CAPTURES` consecutive captures alike (the
+time panel's cursor moves while it plays). ``--at SECONDS`` shows the session as it was at that simulated time: the viewer is given
 its part up to then (``rerun rrd split`` on ``sim_time``, which keeps the blueprint).
 """
 
@@ -189,7 +189,12 @@ def screenshot(session: str | Path, out: str | Path, at_s: float | None = None, 
     return out
 
 
+def exit_on_sigterm(signum, _frame) -> None:
+    raise SystemExit(128 + signum)  # through screenshot()'s finally: the display and viewer stop
+
+
 def main(argv: list[str] | None = None) -> int:
+    signal.signal(signal.SIGTERM, exit_on_sigterm)
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("session", help="a recorded .rrd")
     parser.add_argument("out", help="the PNG to write")

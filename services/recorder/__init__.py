@@ -33,8 +33,8 @@ of simulated time) and ``tick``. Entity paths:
                                             --rssi-robot``) heard on ``channel`` during a tick,
                                             in dB (10 log10 of the Webots model's linear power)
                                             or the log-distance model's dBm
-``/metrics/packets/<id>/<sender>``          Scalars, packets per second the RSSI robot heard
-                                            from each sender, over each second of sim time
+``/metrics/packets/<id>/<sender>``          Scalars, packets the RSSI robot heard from each
+                                            sender so far, once per second of sim time
 ``/metrics/rejections/<source>/<kind>``     Scalars, input the medium or a robot rejected, at the end
 ``/events``                                 TextLog: start, robots lost, finish, rejections, fixes
                                             failed, localizers without covariance

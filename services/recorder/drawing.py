@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-#: sRGB of the i-th agent (in the order the first truth names them), cycling after ten: the
+#: sRGB of the i-th agent (by id, sorted), cycling after ten: the
 #: Tableau 10 palette (distinct for most colour-vision deficiencies), brightened for a dark view.
 ROBOT_PALETTE = (
     (78, 142, 224), (255, 142, 43), (88, 196, 98), (240, 82, 82), (176, 122, 224),
@@ -28,8 +28,10 @@ SIGMA = 2.0
 
 
 def robot_colours(robots) -> dict[str, tuple[int, int, int]]:
-    """``{robot: sRGB}`` for the agents ``robots``, in their order (the palette cycles)."""
-    return {robot: ROBOT_PALETTE[i % len(ROBOT_PALETTE)] for i, robot in enumerate(robots)}
+    """``{robot: sRGB}`` for the agents ``robots``, by sorted id (so that the viewer, which
+    learns the robots from the first truth, and ``swarm report``, which reads them back from the
+    fixes, agree); the palette cycles."""
+    return {robot: ROBOT_PALETTE[i % len(ROBOT_PALETTE)] for i, robot in enumerate(sorted(set(robots)))}
 
 
 def channel_colour(channel: int) -> tuple[int, int, int] | None:

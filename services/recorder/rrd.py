@@ -38,7 +38,7 @@ APP_ID = "rssi-swarm"
 #: last 4 s at a 10 ms tick: the recent path, not every waypoint of the run).
 TRAIL_EVERY = 5
 TRAIL_POINTS = 80
-#: Packets heard are counted over this much simulated time, then logged as packets per second.
+#: The packets heard so far are logged once per this much simulated time.
 PACKET_WINDOW_S = 1.0
 #: Rows are gathered into chunks over this many wall seconds: true poses by the recorder (sent
 #: as columns), every other log call by the file stream's batcher (rerun's default is 200 ms).
@@ -127,8 +127,8 @@ def per_robot_series(origin: str, name: str, agents, points: bool) -> rrb.TimeSe
 
 
 def rssi_views(rssi_robot: str | None, rssi_unit: str) -> list:
-    """What ``rssi_robot`` heard: mean RSSI per channel (dB, a colour per channel) and packets
-    per second per sender."""
+    """What ``rssi_robot`` heard: mean RSSI per channel (dB, a colour per channel) and the
+    packets heard from each sender so far (the slope is its packet rate: a link's quality)."""
     who = rssi_robot or "no robot"
     origin = f"/metrics/rssi/{rssi_robot}" if rssi_robot else "/metrics/rssi"
     channels = {f"{origin}/ch{k}": rr.SeriesPoints.from_fields(colors=[colour], names=[f"ch {k}"],
@@ -137,7 +137,7 @@ def rssi_views(rssi_robot: str | None, rssi_unit: str) -> list:
     rssi = rrb.TimeSeriesView(origin=origin, name=f"RSSI heard by {who} ({rssi_unit}), per channel",
                               overrides=channels, plot_legend=rrb.PlotLegend(rrb.Corner2D.LeftTop))
     packets_origin = f"/metrics/packets/{rssi_robot}" if rssi_robot else "/metrics/packets"
-    packets = rrb.TimeSeriesView(origin=packets_origin, name=f"Packets/s heard by {who}, per sender",
+    packets = rrb.TimeSeriesView(origin=packets_origin, name=f"Packets heard by {who}, per sender (total)",
                                  plot_legend=rrb.PlotLegend(rrb.Corner2D.LeftTop))
     return [rssi, packets]
 
@@ -181,7 +181,9 @@ def blueprint(agents=(), beacons=None, poses=(), rssi_robot: str | None = None, 
         ),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(timeline="sim_time", state="collapsed"),
+        # Following: a finished session opens at its end (press play to watch it from the start),
+        # a live one shows the latest tick.
+        rrb.TimePanel(timeline="sim_time", state="collapsed", play_state="following"),
     )
 
 
@@ -208,7 +210,7 @@ def table_row(record: FixRecord) -> dict:
     """A fix as the Fixes table shows it: robot, index, error (cm), estimate (cm) and heading
     error (degrees) rounded to whole units (the radio's noise is centimetres at best), or why it
     failed; ``/fixes/<id>`` keeps the exact values."""
-    row = {"robot": record.robot, "fix": int(record.index), "method": record.method}
+    row = {"robot": record.robot, "fix": int(record.index)}
     if record.estimate is None:
         row["failed"] = str(record.reason)
         return row
@@ -326,7 +328,7 @@ class Recorder:
     def rx(self, robot: str, inbox: Inbox) -> None:
         """Log what the RSSI robot heard during the tick before ``inbox.tick``: the mean RSSI on
         the channel it listened to (:attr:`rssi_unit`) and, every :data:`PACKET_WINDOW_S`, the
-        packets per second from each sender; inboxes of other robots are ignored."""
+        packets heard from each sender so far; inboxes of other robots are ignored."""
         if robot != self.rssi_robot or inbox.tick < 1:
             return
         self._count_packets(robot, inbox)
@@ -349,8 +351,7 @@ class Recorder:
         if tick - self._packet_window_start + 1 >= window_ticks:
             self.at(tick)
             for sender, count in sorted(self._packets.items()):
-                self.rec.log(f"/metrics/packets/{robot}/{sender}", rr.Scalars(count / PACKET_WINDOW_S))
-            self._packets = dict.fromkeys(self._packets, 0)  # a sender gone silent drops to 0
+                self.rec.log(f"/metrics/packets/{robot}/{sender}", rr.Scalars(float(count)))
             self._packet_window_start = tick + 1
 
     def fix(self, record: FixRecord) -> None:

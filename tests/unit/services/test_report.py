@@ -100,11 +100,13 @@ def test_beacons_are_exact_and_the_blueprint_names_the_first_agent(recorded):
     assert beacons["B"][0][1].tolist() == [4.1 / 3.0, 0.0, 0.0]  # float64, not the float32 point
     assert len(session.blueprints) == 1
     views = {(v["kind"], v["origin"]) for v in session.views}
-    assert views == {("3D", "/world"), ("TimeSeries", "/metrics/error"), ("TimeSeries", "/metrics/rssi/r1"),
-                     ("TextLog", "/events"), ("Dataframe", "/fixes")}
+    assert views == {("3D", "/world"), ("TimeSeries", "/metrics/error"), ("TimeSeries", "/metrics/fixes"),
+                     ("TimeSeries", "/metrics/rssi/r1"), ("TimeSeries", "/metrics/packets/r1"),
+                     ("TextLog", "/events"), ("Dataframe", "/tables/fixes")}
     assert session.children("/metrics/rssi") == ["/metrics/rssi/r1"]  # the first agent only
     assert session.ticks("/metrics/rssi/r1/ch2") == [0]  # heard during the tick before the inbox's
-    assert session.column("/metrics/rssi/r1/ch2", "Scalars:scalars") == [[pytest.approx(0.6, abs=1e-12)]]
+    # the mean linear power 0.6, in dB
+    assert session.column("/metrics/rssi/r1/ch2", "Scalars:scalars") == [[pytest.approx(10 * math.log10(0.6), abs=1e-12)]]
 
 
 def test_report_prints_the_table_and_writes_json_and_png(recorded, tmp_path, capsys):
@@ -140,3 +142,16 @@ def test_report_refuses_a_recording_without_fixes_and_unwritable_outputs_before_
         report.report(path)
     with pytest.raises(OutputPathError, match="does not exist"):  # checked before reading
         report.report(tmp_path / "missing.rrd", tmp_path / "nodir" / "r.json")
+
+
+def test_the_png_draws_each_robot_in_the_viewers_colour(recorded, tmp_path):
+    from matplotlib.image import imread
+
+    from services.recorder import robot_colours
+
+    path, _ = recorded
+    report.report(path, png_path=tmp_path / "r.png", out=open("/dev/null", "w"))
+    pixels = np.round(imread(str(tmp_path / "r.png"))[:, :, :3] * 255).astype(int)
+    for robot, rgb in robot_colours(["r1", "r2"]).items():
+        exact = np.all(pixels == np.array(rgb), axis=2)
+        assert exact.sum() > 50, f"{robot}'s colour {rgb} is not in the figure"
