@@ -208,8 +208,8 @@ def fix_values(record: FixRecord) -> dict:
 
 def table_row(record: FixRecord) -> dict:
     """A fix as the Fixes table shows it: robot, index, error (cm), estimate (cm) and heading
-    error (degrees) rounded to whole units (the radio's noise is centimetres at best), or why it
-    failed; ``/fixes/<id>`` keeps the exact values."""
+    error (degrees) rounded to whole units (the radio's noise is centimetres at best), whether
+    an ellipse is drawn, or why it failed; ``/fixes/<id>`` keeps the exact values."""
     row = {"robot": record.robot, "fix": int(record.index)}
     if record.estimate is None:
         row["failed"] = str(record.reason)
@@ -219,7 +219,8 @@ def table_row(record: FixRecord) -> dict:
         row[f"{axis}_cm"] = int(round(100 * value))
     if record.heading_error_rad is not None:
         row["heading_err_deg"] = int(round(np.degrees(record.heading_error_rad)))
-    row["covariance"] = "yes" if record.covariance is not None else "none"
+    # Not named "covariance": an AnyValues name has one type in a recording (/fixes has floats).
+    row["ellipse"] = "2-sigma" if record.covariance is not None else "none"
     return row
 
 

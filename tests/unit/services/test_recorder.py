@@ -77,8 +77,9 @@ def test_the_session_holds_db_rssi_packet_totals_and_a_rounded_table(session):
     assert session.column("/metrics/rssi/r1/ch1", "Scalars:scalars")[0] == [pytest.approx(-20.0)]
     assert session.column("/metrics/packets/r1/A", "Scalars:scalars") == [[200.0]]  # 100 ticks of 2 packets
     rows = [values for _, values in session.values("/tables/fixes")]
-    assert rows[0]["robot"] == ["r1"] and rows[0]["z_cm"] == [-17] and rows[0]["covariance"] == ["none"]
+    assert rows[0]["robot"] == ["r1"] and rows[0]["z_cm"] == [-17] and rows[0]["ellipse"] == ["none"]
     assert session.column("/metrics/fixes/r2", "Scalars:scalars") == [[1.0]]
+    assert rows[1]["ellipse"] == ["2-sigma"]  # a string next to /fixes' float covariance
 
 
 def test_only_a_fix_with_a_covariance_gets_an_ellipse_and_the_log_says_why(session):
