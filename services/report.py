@@ -130,8 +130,10 @@ def run_id(session: Session) -> str | None:
 
 
 def plot(records: list[FixRecord], beacons: dict[str, list[tuple[int, np.ndarray]]], path: str | Path,
-         title: str = "") -> None:
-    """Write the three-panel figure (:data:`PNG_SIZE_PX`) of ``records`` to ``path``."""
+         title: str = "", agents=()) -> None:
+    """Write the three-panel figure (:data:`PNG_SIZE_PX`) of ``records`` to ``path``; the robots
+    in the viewer's colours, given every agent of the session (``agents``: also those without a
+    fix, which still have their colour in the palette)."""
     try:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
@@ -144,7 +146,7 @@ def plot(records: list[FixRecord], beacons: dict[str, list[tuple[int, np.ndarray
     per_fix, vs_distance, arena = fig.subplots(1, 3)
     robots = sorted({r.robot for r in records})
     # The viewer's colours: one palette, by robot.
-    colours = {robot: tuple(c / 255.0 for c in rgb) for robot, rgb in robot_colours(robots).items()}
+    colours = {robot: tuple(c / 255.0 for c in rgb) for robot, rgb in robot_colours([*agents, *robots]).items()}
     for robot in robots:
         mine = [r for r in records if r.robot == robot and r.error_m is not None]
         colour = colours[robot]
@@ -212,5 +214,6 @@ def report(record: str | Path, json_path: str | Path | None = None, png_path: st
         document = {"record": str(record), "run_id": rid, "per_robot": rows, "fixes": [r.to_dict() for r in records]}
         Path(json_path).write_text(json.dumps(document, indent=2) + "\n")
     if png_path is not None:
-        plot(records, load_beacons(session), png_path, title=f"run {rid}: {record.name}")
+        agents = [path.rsplit("/", 1)[1] for path in session.children("/world/robots")]
+        plot(records, load_beacons(session), png_path, title=f"run {rid}: {record.name}", agents=agents)
     return ExitCode.OK

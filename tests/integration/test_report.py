@@ -68,7 +68,8 @@ def test_report_of_a_recorded_run_matches_its_summary(swarm_launch, tmp_path):
     assert series == sorted(f"/metrics/rssi/{agents[0]}/ch{c}" for c in channels)
     for path in series:
         values = np.ravel(session.column(path, "Scalars:scalars"))
-        assert len(values) > 0 and np.all(np.isfinite(values)) and np.all(values > 0)
+        # dB of a mean linear power: finite exactly when that power is > 0 (Webots, 4 m apart: -20..+20)
+        assert len(values) > 0 and np.all(np.isfinite(values)) and np.all(np.abs(values) < 60)
         assert all(0 <= t < summary["ticks"] for t in session.ticks(path))
     # From the very first tick: the recorder listens before the medium starts (it used to
     # subscribe on the first truth and miss the first fix's readings).
