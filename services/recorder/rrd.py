@@ -74,7 +74,8 @@ def robot_overrides(rid: str, colour) -> dict:
         f"{base}/estimate": rr.Points3D.from_fields(colors=[faded(colour, 200)], radii=[ESTIMATE_RADIUS_M]).visualizer(),
         f"{base}/estimate/heading": rr.Arrows3D.from_fields(colors=[faded(colour, 200)], radii=[0.012]).visualizer(),
         f"{base}/error": rr.LineStrips3D.from_fields(colors=[colour], radii=[0.012]).visualizer(),
-        f"{base}/uncertainty": rr.Ellipsoids3D.from_fields(colors=[faded(colour, 150)], line_radii=[0.008]).visualizer(),
+        f"{base}/uncertainty": rr.Ellipsoids3D.from_fields(colors=[faded(colour, 110)], line_radii=[0.006],
+                                                               fill_mode="transparentfillmajorwireframe").visualizer(),
         f"{base}/trail": rr.LineStrips3D.from_fields(colors=[faded(colour, 90)], radii=[0.008]).visualizer(),
     }
 
@@ -220,7 +221,7 @@ def table_row(record: FixRecord) -> dict:
     if record.heading_error_rad is not None:
         row["heading_err_deg"] = int(round(np.degrees(record.heading_error_rad)))
     # Not named "covariance": an AnyValues name has one type in a recording (/fixes has floats).
-    row["ellipse"] = "2-sigma" if record.covariance is not None else "none"
+    row["ellipse"] = "yes" if record.covariance is not None else "none"
     return row
 
 

@@ -79,7 +79,7 @@ def test_the_session_holds_db_rssi_packet_totals_and_a_rounded_table(session):
     rows = [values for _, values in session.values("/tables/fixes")]
     assert rows[0]["robot"] == ["r1"] and rows[0]["z_cm"] == [-17] and rows[0]["ellipse"] == ["none"]
     assert session.column("/metrics/fixes/r2", "Scalars:scalars") == [[1.0]]
-    assert rows[1]["ellipse"] == ["2-sigma"]  # a string next to /fixes' float covariance
+    assert rows[1]["ellipse"] == ["yes"]  # a string next to /fixes' float covariance
 
 
 def test_only_a_fix_with_a_covariance_gets_an_ellipse_and_the_log_says_why(session):
