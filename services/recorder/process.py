@@ -162,7 +162,7 @@ def finish_file(recorder: Recorder, rec, target, output: str, signalled_at: floa
     recorder.flush_truth()
     rec.flush()
     rec.disconnect()
-    for viewer in getattr(target, "streams", [rec])[1:]:
+    for viewer in target.streams[1:] if isinstance(target, Streams) else []:
         viewer.flush(timeout_sec=0.0)  # start sending what is left; never wait on a viewer
     budget = FINALIZE_TIMEOUT_S
     if signalled_at is not None:

@@ -17,6 +17,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from services.recorder.drawing import (
+    ARROW_M,
     BEACON_COLOUR,
     BEACON_RADIUS_M,
     CHANNEL_COLOURS,
@@ -409,7 +410,8 @@ class Recorder:
 
 def heading_vectors(headings: np.ndarray) -> np.ndarray:
     """Arrows along ``headings`` (radians), n x 3, as :func:`~services.recorder.drawing.heading_vector`."""
-    return np.stack([heading_vector(h) for h in headings]) if len(headings) else np.zeros((0, 3))
+    headings = np.asarray(headings, dtype=float)
+    return ARROW_M * np.stack([np.cos(headings), np.sin(headings), np.zeros(len(headings))], axis=1)
 
 
 class Streams:
