@@ -171,13 +171,16 @@ def _recorder_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--connect-viewer", default=None, metavar="URL", help="a Rerun viewer's gRPC URL")
     p.add_argument("--rssi-robot", default=None, metavar="ID",
                    help="the robot whose inboxes it records as RSSI (default: the first agent of the first truth)")
+    p.add_argument("--radio-model", default="webots", choices=("webots", "log-distance"),
+                   help="the scenario's radio.model: RSSI is plotted in dB of its linear power, or in its dBm")
 
 
 def _run_recorder(args: argparse.Namespace) -> int:
     from services.recorder import run_recorder
 
     viewers = split_connect(args)[1] + ([args.connect_viewer] if args.connect_viewer else [])
-    return run_recorder(args.run, bus_config(args), args.output, args.dt_s, viewers, args.rssi_robot)
+    return run_recorder(args.run, bus_config(args), args.output, args.dt_s, viewers, args.rssi_robot,
+                        args.radio_model)
 
 
 @dataclass(frozen=True)

@@ -255,7 +255,7 @@ def plan_launch(
                 *security.client(), *args)
         return ProcessSpec(name, kind, argv, place.prefix, kind == "robot" and forks_robots(place.prefix), place.remote)
 
-    recorder = ["--output", request.record, "--dt-s", repr(scenario.dt_s)]
+    recorder = ["--output", request.record, "--dt-s", repr(scenario.dt_s), "--radio-model", scenario.radio.model]
     agents = [r.id for r in scenario.robots if r.role == "agent"]
     if agents:  # named up front: it listens to that robot's inboxes before the first tick
         recorder += ["--rssi-robot", agents[0]]
