@@ -91,17 +91,20 @@ DRAWS = (3, 5)
 #: An agent whose fix is further than this from the truth after a failover left the original
 #: frame (in it, fixes are within centimetres; a mirrored or shifted frame is metres off).
 FRAME_TOLERANCE_M = 0.25
-#: A run that takes longer than this (wall seconds) is stopped and counted as a violation.
-RUN_TIMEOUT_S = 300.0
-#: The recorder writes its chunks about once a wall second: what it held for less than this
-#: (wall seconds) before a SIGKILL may die with it.
-RECORDER_FLUSH_S = 2.0
+#: A run that takes longer than this (wall seconds; a run takes some 20) is stopped: it hung.
+RUN_TIMEOUT_S = 120.0
+#: The recorder writes its chunks once a wall second (its chunk batcher's flush period): what it
+#: held for less than this (wall seconds, with time for delivery and the file write) before a
+#: SIGKILL may die with it.
+RECORDER_FLUSH_S = 1.5
 #: Seconds to wait, after the launcher exits, for the last of its process tree to go.
 LEFTOVER_WAIT_S = 5.0
 #: Environment variable every process of a run inherits from the launcher: finds them in /proc.
 MARKER = "SWARM_CHAOS_RUN"
 #: The rejection kind a forged event claims another robot counted: it must never be believed.
 FORGED_KIND = "chaos-forged"
+#: A robot no scenario has, whose replies are forged.
+GHOST = "chaos-ghost"
 
 
 @dataclass(frozen=True)
@@ -220,12 +223,12 @@ class Recording:
 @dataclass
 class Injection:
     """What the outside client did: ``connected`` (else ``refused`` says why), and per
-    injection done, the ``(source, kinds, count)`` rejections it must have caused."""
+    injection done; and the ``(source, kind, count)`` rejections they must have caused."""
 
     connected: bool = False
     refused: str = ""
     done: list[dict] = field(default_factory=list)
-    expected: list[tuple[str, tuple[str, ...], int]] = field(default_factory=list)
+    expected: list[tuple[str, str, int]] = field(default_factory=list)
 
 
 @dataclass
@@ -242,6 +245,7 @@ class RunFacts:
     launcher_code: int
     injection: Injection
     security_on: bool = False
+    timed_out: bool = False  # this tool stopped the launcher after RUN_TIMEOUT_S
 
 
 # --- invariant checks (pure): each takes a run's facts, returns its violations ---------------
@@ -292,12 +296,15 @@ def check_nothing_left(facts: RunFacts) -> list[str]:
 
 
 def recorder_death_tick(facts: RunFacts) -> int | None:
-    """The tick before which a killed recorder had written every fix it got (its kill's tick
-    less :data:`RECORDER_FLUSH_S` of wall time at :data:`REALTIME`); None if not killed."""
+    """The tick before which a killed recorder had written every fix it got: the tick its kill
+    landed (the launcher's ``fault`` event; the schedule's if none) less :data:`RECORDER_FLUSH_S`
+    of wall time at :data:`REALTIME`; None if it was not killed."""
     kill = next((f.tick for f in facts.schedule if f.action == "kill" and f.target == "recorder"), None)
     if kill is None:
         return None
-    return kill - int(RECORDER_FLUSH_S * REALTIME / facts.scenario.dt_s)
+    landed = next((e["tick"] for e in facts.summary.get("events", [])
+                   if e.get("kind") == "fault" and e.get("robot") == "recorder"), kill)
+    return landed - int(RECORDER_FLUSH_S * REALTIME / facts.scenario.dt_s)
 
 
 def check_recording(facts: RunFacts) -> list[str]:
@@ -366,12 +373,12 @@ def check_rejections_counted(facts: RunFacts) -> list[str]:
     by_source = summary.get("rejections_by_source", {})
     gone = _killed(facts) | _paused(facts)
     out = []
-    for source, kinds, count in inj.expected:
+    for source, kind, count in inj.expected:
         if source in gone:
             continue
-        got = sum(by_source.get(source, {}).get(k, 0) for k in kinds)
+        got = by_source.get(source, {}).get(kind, 0)
         if got < count:
-            out.append(f"{source} counted {got} rejections of kind {'/'.join(kinds)}, {count} were injected")
+            out.append(f"{source} counted {got} rejections of kind {kind}, {count} were injected")
     totals: Counter = Counter()
     for counts in by_source.values():
         totals.update(counts)
@@ -398,10 +405,23 @@ def check_failover_frame(facts: RunFacts) -> list[str]:
     return out
 
 
+def check_run_ended(facts: RunFacts) -> list[str]:
+    """The run came to its end by itself (finished, or incomplete at max_ticks) within
+    :data:`RUN_TIMEOUT_S`."""
+    if facts.timed_out:
+        return [f"the run did not end within {RUN_TIMEOUT_S:.0f} s (stopped at tick {facts.summary.get('ticks')}, "
+                f"state {facts.summary.get('state')}): it hung"]
+    if facts.summary.get("state") not in ("finished", "incomplete"):
+        return [f"the run ended {facts.summary.get('state')!r}: {facts.summary.get('detail')}"]
+    return []
+
+
 def expected_exit_code(facts: RunFacts) -> int:
-    """What the launcher should say: FAILED if a process crashed (a fault killed one) or the
-    run did not end; INCOMPLETE at max_ticks; else OK."""
+    """What the launcher should say: INTERRUPTED if this tool stopped it; FAILED if a process
+    crashed (a fault killed one) or the run did not end; INCOMPLETE at max_ticks; else OK."""
     summary = facts.summary
+    if facts.timed_out:
+        return ExitCode.INTERRUPTED
     if summary.get("crashed") or summary.get("state") not in ("finished", "incomplete"):
         return ExitCode.FAILED
     return ExitCode.INCOMPLETE if summary["state"] == "incomplete" else ExitCode.OK
@@ -422,6 +442,7 @@ def check_exit_code(facts: RunFacts) -> list[str]:
 
 #: Every invariant, by name.
 CHECKS = {
+    "run-ended": check_run_ended,
     "exits-accounted": check_exits_accounted,
     "nothing-left": check_nothing_left,
     "recording": check_recording,
@@ -440,40 +461,46 @@ def violations(facts: RunFacts) -> list[str]:
 # --- the outside client: garbage and forged messages on the run's keys -------------------------
 
 
-def injection_payloads(fault: Fault, keys: Keys, scenario: Scenario) -> list[tuple[str, bytes, list[tuple[str, tuple[str, ...]]]]]:
-    """What one injection puts: ``(key, payload, [(source, kinds)])``, each source being a
-    process that must count one rejection of one of ``kinds`` for it.
+def forger(scenario: Scenario, schedule: list[Fault]) -> str:
+    """The agent forged messages come from: the last one no fault hits. It stays live and never
+    takes a beacon's role (failover elects the live agent with the smallest id, and a run
+    faults at most one agent and one beacon), so what it is refused for is always the same."""
+    hit = {f.target for f in schedule if f.action in ("kill", "pause", "cut")}
+    return [r.id for r in scenario.robots if r.role == "agent" and r.id not in hit][-1]
+
+
+def injection_payloads(fault: Fault, keys: Keys, scenario: Scenario, sender: str) -> list[tuple[str, bytes, list[tuple[str, str]]]]:
+    """What one injection puts: ``(key, payload, [(source, kind)])``, each source being a
+    process that must count one rejection of ``kind`` for it.
 
     ``garbage`` on robot X's keys: undecodable bytes as its reply (the medium), as its inbox (X
     itself), as its fix and its event (the launcher and the recorder). ``forged`` in robot Y's
-    name, from the last agent Z (which never takes a beacon's role: failover elects the live
-    agent with the smallest id, and a run loses at most one agent): a burst on Z's key claiming
-    to be beacon Y (or A), one on Y's key signed by Z, a reply of Y for tick 0 (long past), a
-    fix of Y and an event of Y counting a rejection for it, both on Z's keys."""
+    name, from ``sender`` Z (:func:`forger`): a burst on Z's key claiming Y's beacon role (A's
+    if Y is an agent), a burst on Y's key signed Z and a reply on Z's key signed Y (the key and
+    the payload disagree), a reply of a robot the scenario does not have, and a fix of Y and an
+    event of Y counting a rejection (:data:`FORGED_KIND`), both on Z's keys."""
     x = fault.target
     if fault.action == "garbage":
         return [
-            (keys.reply(x), b"\xc1\xc1\xc1", [("medium", ("malformed",))]),
-            (keys.rx(x), b"junk", [(x, ("malformed",))]),
-            (keys.pose(x), b"\xc1 not a fix", [("launcher", ("malformed",)), ("recorder", ("malformed",))]),
-            (keys.event(x), b"\xff", [("launcher", ("malformed",)), ("recorder", ("malformed",))]),
+            (keys.reply(x), b"\xc1\xc1\xc1", [("medium", "malformed")]),
+            (keys.rx(x), b"junk", [(x, "malformed")]),
+            (keys.pose(x), b"\xc1 not a fix", [("launcher", "malformed"), ("recorder", "malformed")]),
+            (keys.event(x), b"\xff", [("launcher", "malformed"), ("recorder", "malformed")]),
         ]
-    agents = [r.id for r in scenario.robots if r.role == "agent"]
-    z = agents[-1]
-    y = x if x != z else agents[0]
+    z = sender
+    y = x if x != z else next(r.id for r in scenario.robots if r.id != z)
     role = scenario.robot(y).role
     letter = role[-1] if role != "agent" else "A"
     channel = scenario.channels[0]
     fix = PublishedFix(y, 5, 999, Fix(method="paper", position=(50.0, 50.0, 0.0), heading=0.0))
     return [
-        (keys.tx(channel, z), codec.encode_burst(z, 5, 0, Burst(channel, (0,), "beacon", letter)),
-         [("medium", ("impersonation", "stale-tick"))]),
-        (keys.tx(channel, y), codec.encode_burst(z, 5, 0, Burst(channel, (0,), "beacon", letter)),
-         [("medium", ("mismatch", "stale-tick"))]),
-        (keys.reply(y), codec.encode_reply(Reply(y, 0)), [("medium", ("stale-tick", "unknown-robot", "rejoin"))]),
-        (keys.pose(z), codec.encode_pose(fix), [("launcher", ("mismatch",)), ("recorder", ("mismatch",))]),
+        (keys.tx(channel, z), codec.encode_burst(z, 5, 0, Burst(channel, (0,), "beacon", letter)), [("medium", "impersonation")]),
+        (keys.tx(channel, y), codec.encode_burst(z, 5, 0, Burst(channel, (0,), "beacon", letter)), [("medium", "mismatch")]),
+        (keys.reply(z), codec.encode_reply(Reply(y, 5)), [("medium", "mismatch")]),
+        (keys.reply(GHOST), codec.encode_reply(Reply(GHOST, 5)), [("medium", "unknown-robot")]),
+        (keys.pose(z), codec.encode_pose(fix), [("launcher", "mismatch"), ("recorder", "mismatch")]),
         (keys.event(z), codec.encode_event(3, "rejections", y, "forged", rejections={FORGED_KIND: 1}),
-         [("launcher", ("mismatch",)), ("recorder", ("mismatch",))]),
+         [("launcher", "mismatch"), ("recorder", "mismatch")]),
     ]
 
 
@@ -482,9 +509,9 @@ class Injector:
     tick, puts :func:`injection_payloads`. Where it cannot connect (security on: it has no
     credentials), ``refused`` says why and nothing is put."""
 
-    def __init__(self, endpoint: str, run_id: str, scenario: Scenario, injections: list[Fault]) -> None:
-        self.keys, self.scenario = Keys(run_id), scenario
-        self.pending = sorted(injections, key=lambda f: f.tick)
+    def __init__(self, endpoint: str, run_id: str, scenario: Scenario, schedule: list[Fault]) -> None:
+        self.keys, self.scenario, self.sender = Keys(run_id), scenario, forger(scenario, schedule)
+        self.pending = [f for f in schedule if f.action in INJECTIONS]
         self.facts = Injection()
         self._tick = -1
         self._changed = threading.Condition()
@@ -515,9 +542,9 @@ class Injector:
                 if self._stop:
                     return
                 fault, tick = self.pending.pop(0), self._tick
-            for key, payload, counted in injection_payloads(fault, self.keys, self.scenario):
+            for key, payload, counted in injection_payloads(fault, self.keys, self.scenario, self.sender):
                 self.bus.put(key, payload)
-                self.facts.expected += [(source, kinds, 1) for source, kinds in counted]
+                self.facts.expected += [(source, kind, 1) for source, kind in counted]
             self.facts.done.append({**asdict(fault), "at_tick": tick})
 
     def close(self) -> Injection:
@@ -532,12 +559,12 @@ class Injector:
         return self.facts
 
 
-def _merge(expected: list[tuple[str, tuple[str, ...], int]]) -> list[tuple[str, tuple[str, ...], int]]:
-    """Sum the counts of equal ``(source, kinds)``."""
+def _merge(expected: list[tuple[str, str, int]]) -> list[tuple[str, str, int]]:
+    """Sum the counts of equal ``(source, kind)``."""
     total: Counter = Counter()
-    for source, kinds, count in expected:
-        total[(source, kinds)] += count
-    return [(source, kinds, count) for (source, kinds), count in sorted(total.items())]
+    for source, kind, count in expected:
+        total[(source, kind)] += count
+    return [(source, kind, count) for (source, kind), count in sorted(total.items())]
 
 
 # --- link cuts: hosts in network namespaces on one bridge ---------------------------------------
@@ -705,13 +732,41 @@ def batch_fixes(overrides: list[str], workdir: Path) -> list[dict]:
     return json.loads(out.read_text())["fixes"]
 
 
+#: Seconds a launcher gets to stop its run on SIGINT (its recorder alone may take 65) before
+#: it is killed (its children die with it: they hold its parent-death signal).
+STOP_S = 120.0
+
+
+def stop_launcher(launcher: subprocess.Popen) -> None:
+    """Stop a launcher still running: SIGINT (it stops its children in order), then SIGKILL."""
+    if launcher.poll() is None:
+        launcher.send_signal(signal.SIGINT)
+        try:
+            launcher.wait(STOP_S)
+        except subprocess.TimeoutExpired:
+            launcher.kill()
+            launcher.wait()
+
+
 ANNOUNCE = re.compile(r"^swarm: run (\S+) on (\S+):")
 
 
-def launch_run(overrides: list[str], schedule: list[Fault], workdir: Path, hosts: Path | None) -> tuple[dict, int, dict, dict, Injection]:
-    """Launch one run, inject while it runs; returns (summary, launcher exit code, process tree,
-    leftovers, injection). The launcher is stopped (SIGINT: it stops its children in order) if
-    this tool is interrupted or the run overstays :data:`RUN_TIMEOUT_S`."""
+@dataclass
+class Launched:
+    """What one launch left: its summary, the launcher's exit code, the process tree seen, what
+    survived it, what the outside client did, whether it had to be stopped."""
+
+    summary: dict
+    code: int
+    tree: dict[int, str]
+    survivors: dict[int, str]
+    injection: Injection
+    timed_out: bool
+
+
+def launch_run(overrides: list[str], schedule: list[Fault], workdir: Path, hosts: Path | None) -> Launched:
+    """Launch one run and inject while it runs. The launcher is stopped (SIGINT: it stops its
+    children in order) if this tool is interrupted or the run overstays :data:`RUN_TIMEOUT_S`."""
     token = secrets.token_hex(8)
     summary_path, log = workdir / "summary.json", workdir / "launcher.log"
     command = [sys.executable, "-m", "swarm.cli", "launch", SCENARIO, "--record", str(workdir / "run.rrd"),
@@ -723,33 +778,34 @@ def launch_run(overrides: list[str], schedule: list[Fault], workdir: Path, hosts
                                 env={**os.environ, MARKER: token}, start_new_session=True)
     watch, injector, lines = TreeWatch(token, launcher.pid), None, []
     injection = Injection(refused="the launcher never announced its endpoint")
+    timed_out = threading.Event()
+
+    def overstayed() -> None:
+        if launcher.poll() is None:
+            timed_out.set()
+            stop_launcher(launcher)
+
+    deadline = time.monotonic() + RUN_TIMEOUT_S
+    timer = threading.Timer(RUN_TIMEOUT_S, overstayed)
+    timer.start()
     try:
-        deadline = time.monotonic() + RUN_TIMEOUT_S
-        timer = threading.Timer(RUN_TIMEOUT_S, lambda: launcher.poll() is None and launcher.send_signal(signal.SIGINT))
-        timer.start()
         for line in launcher.stdout:
             lines.append(line)
             found = ANNOUNCE.match(line)
             if found and injector is None:
                 scenario = load_scenario(SCENARIO, overrides)
-                injector = Injector(found.group(2), found.group(1), scenario, [f for f in schedule if f.action in INJECTIONS])
-        code = launcher.wait(max(1.0, deadline - time.monotonic() + 120))
-        timer.cancel()
+                injector = Injector(found.group(2), found.group(1), scenario, schedule)
+        code = launcher.wait(max(1.0, deadline - time.monotonic() + 2 * STOP_S))
     finally:
-        if launcher.poll() is None:
-            launcher.send_signal(signal.SIGINT)
-            try:
-                launcher.wait(120)
-            except subprocess.TimeoutExpired:
-                launcher.kill()
-                launcher.wait()
+        timer.cancel()
+        stop_launcher(launcher)
         if injector is not None:
             injection = injector.close()
         tree = watch.stop()
         left = leftovers(token)
         log.write_text("".join(lines))
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
-    return summary, code, tree, left, injection
+    return Launched(summary, code, tree, left, injection, timed_out.is_set())
 
 
 def security_on(scenario: Scenario, multi_host: bool) -> bool:
@@ -769,24 +825,26 @@ def run_one(seed: int, workdir: Path, kinds: tuple[str, ...], lab: "Lab | None" 
     if not any(f.action == "restart" for f in schedule):  # it also delays noticing a lost robot
         overrides = [o for o in overrides if not o.startswith("reconnect_grace_ms=")]
     scenario = load_scenario(SCENARIO, overrides)
-    summary, code, tree, left, injection = launch_run(overrides, schedule, workdir, hosts)
+    run = launch_run(overrides, schedule, workdir, hosts)
+    summary, injection = run.summary, run.injection
     facts = RunFacts(
         scenario=scenario, schedule=schedule, summary=summary,
         recording=verify_recording(workdir / "run.rrd", any(f.action == "kill" and f.target == "recorder" for f in schedule)),
-        batch_fixes=batch_fixes(overrides, workdir), tree=tree, survivors=left, launcher_code=code,
-        injection=injection, security_on=security_on(scenario, hosts is not None),
+        batch_fixes=batch_fixes(overrides, workdir), tree=run.tree, survivors=run.survivors, launcher_code=run.code,
+        injection=injection, security_on=security_on(scenario, hosts is not None), timed_out=run.timed_out,
     )
     found = violations(facts) if summary else ["the launcher wrote no summary"]
     return {
         "seed": seed,
         "faults": [asdict(f) for f in schedule],
         "violations": found,
-        "launcher_exit_code": code,
+        "launcher_exit_code": run.code,
         "state": summary.get("state"),
         "fixes": len(summary.get("fixes", [])),
         "events": [f"{e['tick']} {e['kind']} {e['robot']}" for e in summary.get("events", []) if e.get("kind") != "rejections"],
         "injector": "connected" if injection.connected else f"refused: {injection.refused}",
         "injected": injection.done,
+        "processes_seen": len(run.tree),
         "hosts": hosts is not None,
         "workdir": str(workdir),
     }

@@ -92,14 +92,26 @@ def test_the_faults_override_holds_the_scenario_actions_only_and_names_a_cut_hos
     assert [(f.tick, f.action, f.target) for f in scenario.faults] == [(500, "kill", "B")] and scenario.seed == 3
 
 
-def test_injections_are_rejectable_by_construction():
+def test_forged_messages_come_from_the_last_agent_no_fault_hits():
+    assert chaos.forger(SCENARIO, [Fault(500, "kill", "B")]) == "r3"
+    assert chaos.forger(SCENARIO, [Fault(500, "pause", "r3"), Fault(900, "resume", "r3")]) == "r2"
+
+
+def test_each_injected_message_names_who_must_count_it():
     keys = Keys("run1")
-    garbage = chaos.injection_payloads(Fault(600, "garbage", "r2"), keys, SCENARIO)
-    assert {key for key, _, _ in garbage} == {keys.reply("r2"), keys.rx("r2"), keys.pose("r2"), keys.event("r2")}
-    forged = chaos.injection_payloads(Fault(600, "forged", "A"), keys, SCENARIO)
-    # Sent from the last agent, in A's name: never on the last agent's keys as itself.
-    assert {source for _, _, counted in forged for source, _ in counted} == {"medium", "launcher", "recorder"}
-    assert keys.tx(1, "r3") in {key for key, _, _ in forged} and keys.reply("A") in {key for key, _, _ in forged}
+    garbage = chaos.injection_payloads(Fault(600, "garbage", "r2"), keys, SCENARIO, "r3")
+    assert [(key, counted) for key, _, counted in garbage] == [
+        (keys.reply("r2"), [("medium", "malformed")]), (keys.rx("r2"), [("r2", "malformed")]),
+        (keys.pose("r2"), [("launcher", "malformed"), ("recorder", "malformed")]),
+        (keys.event("r2"), [("launcher", "malformed"), ("recorder", "malformed")])]
+    forged = chaos.injection_payloads(Fault(600, "forged", "A"), keys, SCENARIO, "r2")
+    assert [(key, [kind for _, kind in counted]) for key, _, counted in forged] == [
+        (keys.tx(1, "r2"), ["impersonation"]), (keys.tx(1, "A"), ["mismatch"]), (keys.reply("r2"), ["mismatch"]),
+        (keys.reply(chaos.GHOST), ["unknown-robot"]), (keys.pose("r2"), ["mismatch", "mismatch"]),
+        (keys.event("r2"), ["mismatch", "mismatch"])]
+    # Drawn in the name of the sender itself, it forges the first other robot's.
+    own = chaos.injection_payloads(Fault(600, "forged", "r2"), keys, SCENARIO, "r2")
+    assert own[1][0] == keys.tx(1, "A") and own[2][0] == keys.reply("r2")
 
 
 # --- each check flags what it is there for ------------------------------------------------------
@@ -137,11 +149,14 @@ def test_a_recording_that_fails_verify_or_lacks_a_fix_is_flagged():
 
 def test_a_killed_recorder_owes_only_the_fixes_older_than_its_death():
     held = {(f["robot"], f["tick"]) for f in FIXES if f["tick"] < 500}
-    kill = Fault(900, "kill", "recorder")
-    assert chaos.recorder_death_tick(facts([kill])) == 900 - 400  # 2 wall seconds at 2x real time
-    assert chaos.check_recording(facts([kill], recording=chaos.Recording(True, "", held))) == []
+    kill = Fault(790, "kill", "recorder")
+    landed = {"events": [{"tick": 800, "kind": "fault", "robot": "recorder", "text": "kill at tick 800"}]}
+    assert chaos.recorder_death_tick(facts([kill])) == 790 - 300  # 1.5 wall seconds at 2x real time
+    assert chaos.recorder_death_tick(facts([kill], landed)) == 800 - 300  # where the kill landed
+    assert chaos.check_recording(facts([kill], landed, recording=chaos.Recording(True, "", held))) == []
     early = {("r1", 432)}
-    assert any("not in the recording" in v for v in chaos.check_recording(facts([kill], recording=chaos.Recording(True, "", early))))
+    assert chaos.check_recording(facts([kill], landed, recording=chaos.Recording(True, "", early))) == [
+        "2 fixes of the summary are not in the recording: [('r2', 432), ('r3', 432)]"]
 
 
 def test_an_untouched_agent_whose_fixes_differ_from_the_batch_is_flagged_a_touched_one_is_not():
@@ -167,9 +182,9 @@ def injected(*expected):
 def test_an_injected_message_nobody_counted_is_flagged():
     counted = {"rejections_by_source": {"medium": {"malformed": 2}, "launcher": {"mismatch": 1}},
                "rejections": {"malformed": 2, "mismatch": 1}}
-    ok = facts(summary=counted, injection=injected(("medium", ("malformed",), 2), ("launcher", ("mismatch", "field"), 1)))
+    ok = facts(summary=counted, injection=injected(("medium", "malformed", 2), ("launcher", "mismatch", 1)))
     assert chaos.check_rejections_counted(ok) == []
-    short = facts(summary=counted, injection=injected(("medium", ("malformed",), 3), ("r2", ("malformed",), 1)))
+    short = facts(summary=counted, injection=injected(("medium", "malformed", 3), ("r2", "malformed", 1)))
     assert chaos.check_rejections_counted(short) == [
         "medium counted 2 rejections of kind malformed, 3 were injected",
         "r2 counted 0 rejections of kind malformed, 1 were injected"]
@@ -230,3 +245,13 @@ def test_a_json_output_it_cannot_write_is_refused_up_front(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         chaos.main(["--json", str(tmp_path / "nodir" / "out.json")])
     assert exit_info.value.code == 2 and "does not exist" in capsys.readouterr().err
+
+
+def test_a_run_that_hung_or_did_not_finish_is_flagged_and_owes_exit_130_when_stopped():
+    hung = facts(summary={"state": "running", "ticks": 1185}, timed_out=True, launcher_code=130)
+    assert chaos.check_run_ended(hung) == [
+        f"the run did not end within {chaos.RUN_TIMEOUT_S:.0f} s (stopped at tick 1185, state running): it hung"]
+    assert chaos.check_exit_code(hung) == []
+    assert chaos.check_run_ended(facts(summary={"state": "aborted", "detail": "no beacons"})) == [
+        "the run ended 'aborted': no beacons"]
+    assert chaos.check_run_ended(facts()) == []
