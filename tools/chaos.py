@@ -6,7 +6,8 @@ agent can take a lost beacon's place) with its own seed and a random schedule of
 three faults drawn from
 
 - ``kill`` / ``pause`` + ``resume`` of an agent or a beacon (a lost beacon makes failover run),
-- ``restart`` of the router (the scenario's ``reconnect_grace_ms`` covers it),
+- ``restart`` of the router (covered by ``reconnect_grace_ms``, set in those runs only: it also
+  delays noticing a robot's loss by as long),
 - ``kill`` of the recorder,
 - ``garbage`` and ``forged`` messages put on the run's keys by an outside Zenoh client (this
   tool), at a tick it follows on the run's truth,
@@ -15,6 +16,7 @@ three faults drawn from
 
 After each run it checks invariants (:data:`CHECKS`) and lists every violation:
 
+- the run ends by itself (finished, or incomplete at ``max_ticks``) within :data:`RUN_TIMEOUT_S`;
 - every process's exit is accounted for in the summary (an exit code, explained by a fault);
 - no process of the run's tree survives the launcher;
 - the recording verifies (``rerun rrd verify``; a killed recorder's file once given its footer
@@ -30,7 +32,11 @@ After each run it checks invariants (:data:`CHECKS`) and lists every violation:
     python tools/chaos.py --runs N [--seed S] [--json PATH]
 
 JSON: ``{"runs": [{"seed", "faults": [{"tick", "action", "target"}], "violations": [...],
-...}], "skipped_kinds": [...], ...}``. Exit code 0 when no run has a violation, 1 otherwise.
+...}], "skipped_kinds": [...], "skipped_because", "totals": {"runs", "faults", "violations"}}``
+(a run's seed reproduces it alone: ``--runs 1 --seed SEED``). Exit code 0 when no run has a
+violation, 1 otherwise. Every process a run starts is stopped, even if the tool is interrupted
+(Ctrl-C or SIGTERM): the launcher is told to stop its run, and what carries the run's marker
+(:data:`MARKER`) after it is killed.
 """
 
 from __future__ import annotations
@@ -68,7 +74,8 @@ from swarm.runtime.process import output_path  # noqa: E402
 
 #: The scenario every run launches, with :data:`BASE_OVERRIDES` and its own seed and faults.
 SCENARIO = "failover"
-#: Few fixes (a run is some 1600 ticks), a lease of 1 s, a router restart survived.
+#: Few fixes (a run is some 1600 ticks), a lease of 1 s, a router restart survived (the grace is
+#: dropped from runs without a restart, see :func:`run_one`).
 BASE_OVERRIDES = ("agent.fixes=5", "lease_ms=1000", "reconnect_grace_ms=8000")
 #: Sim time runs at this many times wall time: a pause must outlast a (wall-time) lease.
 REALTIME = 2.0
@@ -112,8 +119,9 @@ class Fault:
     """One schedule entry: at sim tick ``tick``, ``action`` hits ``target``.
 
     Scenario actions (``kill``, ``pause``, ``resume``, ``restart``, ``cut``, ``restore``) go to
-    the launcher as ``[[faults]]``; ``garbage`` and ``forged`` are this tool's own, put on the
-    keys of robot ``target`` (``garbage``) or in the name of robot ``target`` (``forged``)."""
+    the launcher as ``[[faults]]`` (a ``cut``/``restore`` names the agent whose host's link it
+    cuts); ``garbage`` and ``forged`` are this tool's own, put on the keys of robot ``target``
+    (``garbage``) or in the name of robot ``target`` (``forged``)."""
 
     tick: int
     action: str
