@@ -599,11 +599,12 @@ class Lab:
         if os.geteuid() != 0 or shutil.which("ip") is None:
             return "network namespaces need root and iproute2"
         probe = f"chaos{secrets.token_hex(3)}"
-        try:
-            _ip("netns", "add", probe)
-        except subprocess.CalledProcessError as exc:
-            return f"ip netns add failed: {exc.stderr.decode().strip()}"
-        subprocess.run(["ip", "netns", "del", probe], capture_output=True, timeout=30)
+        for kind, add in (("netns", ["netns", "add", probe]), ("link", ["link", "add", probe, "type", "bridge"])):
+            try:
+                _ip(*add)
+            except subprocess.CalledProcessError as exc:
+                return f"ip {' '.join(add[:2])} failed: {exc.stderr.decode().strip()}"
+            subprocess.run(["ip", kind, "del", probe], capture_output=True, timeout=30)
         return None
 
     @staticmethod
