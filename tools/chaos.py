@@ -75,7 +75,7 @@ from swarm.runtime.process import output_path  # noqa: E402
 #: The scenario every run launches, with :data:`BASE_OVERRIDES` and its own seed and faults.
 SCENARIO = "failover"
 #: Few fixes (a run is some 1600 ticks), a lease of 1 s, a router restart survived (the grace is
-#: dropped from runs without a restart, see :func:`run_one`).
+#: dropped from runs without a restart, see :func:`run_overrides`).
 BASE_OVERRIDES = ("agent.fixes=5", "lease_ms=1000", "reconnect_grace_ms=8000")
 #: Sim time runs at this many times wall time: a pause must outlast a (wall-time) lease.
 REALTIME = 2.0
@@ -210,8 +210,12 @@ def faults_override(schedule: list[Fault], cut_hosts: dict[str, str] | None = No
 
 
 def run_overrides(seed: int, schedule: list[Fault], cut_hosts: dict[str, str] | None = None) -> list[str]:
-    """Every ``--set`` of a run: the base, its seed, its faults."""
-    return [*BASE_OVERRIDES, f"seed={seed}", faults_override(schedule, cut_hosts)]
+    """Every ``--set`` of a run: the base, its seed, its faults. ``reconnect_grace_ms`` only
+    where the router restarts: it also delays noticing a lost robot by as long, which would put
+    a beacon's failover after the end of a run."""
+    restarts = any(f.action == "restart" for f in schedule)
+    base = [o for o in BASE_OVERRIDES if restarts or not o.startswith("reconnect_grace_ms=")]
+    return [*base, f"seed={seed}", faults_override(schedule, cut_hosts)]
 
 
 # --- what a run left behind, gathered for the checks -------------------------------------------
@@ -230,8 +234,8 @@ class Recording:
 
 @dataclass
 class Injection:
-    """What the outside client did: ``connected`` (else ``refused`` says why), and per
-    injection done; and the ``(source, kind, count)`` rejections they must have caused."""
+    """What the outside client did: ``connected`` (else ``refused`` says why), the injections
+    it made (``done``) and the ``(source, kind, count)`` rejections they must have caused."""
 
     connected: bool = False
     refused: str = ""
@@ -831,8 +835,6 @@ def run_one(seed: int, workdir: Path, kinds: tuple[str, ...], lab: "Lab | None" 
     cut = next((f.target for f in schedule if f.action == "cut"), None)
     hosts = lab.hosts_file(workdir / "hosts.toml", base, cut) if lab and cut else None
     overrides = run_overrides(seed, schedule, lab.cut_hosts(cut) if hosts else None)
-    if not any(f.action == "restart" for f in schedule):  # it also delays noticing a lost robot
-        overrides = [o for o in overrides if not o.startswith("reconnect_grace_ms=")]
     scenario = load_scenario(SCENARIO, overrides)
     run = launch_run(overrides, schedule, workdir, hosts)
     summary, injection = run.summary, run.injection

@@ -92,6 +92,13 @@ def test_the_faults_override_holds_the_scenario_actions_only_and_names_a_cut_hos
     assert [(f.tick, f.action, f.target) for f in scenario.faults] == [(500, "kill", "B")] and scenario.seed == 3
 
 
+def test_only_a_run_whose_router_restarts_gets_a_reconnect_grace():
+    # The grace also delays noticing a killed beacon: its failover came after the run's end.
+    assert load_scenario(chaos.SCENARIO, chaos.run_overrides(3, [Fault(500, "kill", "B")])).reconnect_grace_ms == 0
+    restart = chaos.run_overrides(3, [Fault(500, "kill", "B"), Fault(700, "restart", "router")])
+    assert load_scenario(chaos.SCENARIO, restart).reconnect_grace_ms == 8000
+
+
 def test_forged_messages_come_from_the_last_agent_no_fault_hits():
     assert chaos.forger(SCENARIO, [Fault(500, "kill", "B")]) == "r3"
     assert chaos.forger(SCENARIO, [Fault(500, "pause", "r3"), Fault(900, "resume", "r3")]) == "r2"
