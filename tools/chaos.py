@@ -629,6 +629,9 @@ class Lab:
                 made.append(("netns", ns))
                 inner = f"c{tag}{i}b"
                 _ip("link", "add", link, "type", "veth", "peer", "name", inner)
+                # Deleted by name: a namespace outlives its deletion while sockets in it linger
+                # (TIME_WAIT), and with it the veth pair.
+                made.append(("link", link))
                 _ip("link", "set", inner, "netns", ns)
                 _ip("link", "set", link, "master", bridge, "up")
                 _ip("-n", ns, "addr", "add", f"{subnet}.{i}/24", "dev", inner)
