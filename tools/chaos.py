@@ -33,7 +33,7 @@ After each run it checks invariants (:data:`CHECKS`) and lists every violation:
 
 Measured (this 2-core machine, as root, so with link cuts; ``--runs 10 --seed 100``, 20 s of
 wall time a run): 10 runs, 49 faults (kill 9: the recorder 5 times, beacons 4; pause 8 and
-resume 8; forged 10; garbage 5; restart 3; cut 3 and restore 3), 8 failovers; 1 violation:
+resume 8; forged 10; garbage 5; restart 3; cut 3 and restore 3), 10 failovers in 8 runs; 1 violation:
 seed 108 (kill C at 478, pause r1 at 1069, forged at 1168, resume r1 at 1484) hangs. r1 took
 C's role, was dropped while paused and r2 took it over; resumed, r1 is let back in as an agent
 (``robot-rejoined``) while it still sends as beacon C (rejected as impersonation), and the
