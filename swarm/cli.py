@@ -1,6 +1,6 @@
 """The ``swarm`` command line: argparse at the edge, everything else in typed functions.
 
-    swarm launch [SCENARIO] [--record PATH] [--summary PATH] [--set key=value ...] [--router ENDPOINT]
+    swarm launch [SCENARIO] [--record PATH] [--summary PATH] [--set key=value ...] [--insecure] [--router ENDPOINT]
     swarm batch [SCENARIO] [--set key=value ...] [--json PATH]
     swarm report SESSION.rrd [--json PATH] [--png PATH]
 
@@ -9,7 +9,7 @@ and the processes a launch starts (:mod:`swarm.processes` holds their options an
     swarm router --listen ENDPOINT
     swarm medium --run RUN --connect ENDPOINT [--scenario PATH] [--set ...] [--realtime F]
     swarm robot --run RUN --connect ENDPOINT --id ID
-    swarm recorder --run RUN --connect ENDPOINT --output PATH --dt-s DT [--rssi-robot ID]
+    swarm recorder --run RUN --connect ENDPOINT --output PATH [--partial PATH] --dt-s DT [--rssi-robot ID]
 """
 
 from __future__ import annotations
@@ -31,8 +31,12 @@ def _launch_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("launch", help="run a multi-process swarm and record it")
     processes.add_scenario_options(p, positional=True)
     # Output paths are checked as arguments: before a viewer opens or anything runs.
-    p.add_argument("--record", default="session.rrd", type=output_path, help="the .rrd file to write (default session.rrd)")
-    p.add_argument("--summary", default=None, type=output_path, help="write the run's summary JSON here")
+    p.add_argument("--record", default="session.rrd", type=output_path,
+                   help="the .rrd file to write (default session.rrd); a file already there is replaced only once "
+                        "this run's is complete, and a path another live run is writing is refused (exit 2, naming it)")
+    p.add_argument("--summary", default=None, type=output_path,
+                   help="write the run's summary JSON here (whole or not at all; refused like --record while "
+                        "another live run holds it)")
     p.add_argument("--realtime", type=processes.pace, default=None, metavar="FACTOR",
                    help="pace sim time to FACTOR x wall time")
     p.add_argument("--connect-viewer", default=None, metavar="URL", help="also stream to a Rerun viewer at URL")
@@ -45,7 +49,10 @@ def _launch_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--router", default=None, metavar="ENDPOINT",
                    help="join the router already running at ENDPOINT (e.g. tcp/127.0.0.1:7447) instead of "
                         "starting one: runs sharing a router are kept apart by their keys (swarm/<run>/...); "
-                        "a plain router, so not with [security] on, --hosts or --transport embedded")
+                        "a plain router, so only with --insecure, and not with --hosts or --transport embedded")
+    p.add_argument("--insecure", action="store_true",
+                   help="run without authentication, access control or TLS (security is on by default): any "
+                        "process that reaches the router can then join, read, stop or stall the run (a warning says so)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -109,7 +116,7 @@ def _launch(args) -> int:
     if args.viewer and viewer_url is None:
         viewer_url = spawn_viewer()
     return launch(args.scenario, tuple(args.overrides), args.record, args.summary, args.realtime,
-                  viewer_url, args.transport, args.hosts, router=args.router)
+                  viewer_url, args.transport, args.hosts, router=args.router, insecure=args.insecure)
 
 
 def _batch(args) -> int:

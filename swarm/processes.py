@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -166,7 +167,10 @@ def _run_robot(args: argparse.Namespace) -> int:
 
 def _recorder_options(p: argparse.ArgumentParser) -> None:
     _member_options(p)
-    p.add_argument("--output", required=True)
+    p.add_argument("--output", required=True, help="the .rrd file, in place once the recording is complete")
+    p.add_argument("--partial", default=None, metavar="PATH",
+                   help="write the recording here and move it over --output once complete (same directory; the "
+                        "launcher passes its run's partial file, swarm.runtime.outputs.partial_path)")
     p.add_argument("--dt-s", type=float, required=True, help="tick length, for the sim_time timeline")
     p.add_argument("--connect-viewer", default=None, metavar="URL", help="a Rerun viewer's gRPC URL")
     p.add_argument("--rssi-robot", default=None, metavar="ID",
@@ -177,7 +181,10 @@ def _run_recorder(args: argparse.Namespace) -> int:
     from services.recorder import run_recorder
 
     viewers = split_connect(args)[1] + ([args.connect_viewer] if args.connect_viewer else [])
-    return run_recorder(args.run, bus_config(args), args.output, args.dt_s, viewers, args.rssi_robot)
+    code = run_recorder(args.run, bus_config(args), args.partial or args.output, args.dt_s, viewers, args.rssi_robot)
+    if args.partial and Path(args.partial).exists():  # ended and flushed: complete (a killed one never gets here)
+        os.replace(args.partial, args.output)
+    return code
 
 
 @dataclass(frozen=True)

@@ -13,11 +13,17 @@ inject faults, and always tear down.
 Installed as a pytest plugin too: the ``swarm_launch`` fixture starts runs (in ``tmp_path``) and
 stops every one of them when the test ends, pass or fail. Runs may share one router, as runs
 sharing a network would: :func:`running_router` (the ``swarm_router`` fixture) starts one that
-belongs to no run, and each run joins it with ``router=ENDPOINT``; nothing but their keys
-(``swarm/<run>/...``) then keeps them apart.
+belongs to no run, and each run joins it with ``router=ENDPOINT`` and ``insecure=True`` (that
+router knows none of a run's credentials); nothing but their keys (``swarm/<run>/...``) then
+keeps them apart.
 
-    with running_router(tmp_path) as endpoint, launched(router=endpoint) as a, launched(router=endpoint) as b:
+    with running_router(tmp_path) as endpoint, launched(router=endpoint, insecure=True) as a, \
+            launched(router=endpoint, insecure=True) as b:
         ...
+
+Runs are secured by default (per-process credentials and the generated access-control list): a
+test session that joins one from outside uses the run's service login,
+``Bus(run.launcher.service_bus_config())``.
 """
 
 from __future__ import annotations
@@ -123,7 +129,7 @@ def launched(
 @contextmanager
 def running_router(log_dir: str | Path, timeout_s: float = 30.0) -> Iterator[str]:
     """Start a router of no run on a free loopback port (its log in ``log_dir``); yield its
-    endpoint once it listens, for runs to join (``launched(router=endpoint)``); stop it on exit."""
+    endpoint once it listens, for runs to join (``launched(router=endpoint, insecure=True)``); stop it on exit."""
     Path(log_dir).mkdir(parents=True, exist_ok=True)
     supervisor = Supervisor(Path(log_dir))
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -173,7 +179,7 @@ if pytest is not None:
     @pytest.fixture
     def swarm_router(tmp_path):
         """The endpoint of a router of no run (:func:`running_router`), for runs started with
-        ``swarm_launch(router=swarm_router)``; stopped when the test ends. Ask for it before
+        ``swarm_launch(router=swarm_router, insecure=True)``; stopped when the test ends. Ask for it before
         ``swarm_launch`` (``def test_x(swarm_router, swarm_launch)``): fixtures end in reverse
         order, so the runs stop while their router still runs."""
         with running_router(tmp_path / "shared-router") as endpoint:

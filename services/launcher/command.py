@@ -1,8 +1,9 @@
 """``swarm launch``: one run from the terminal, with a progress line, a table and a verdict.
 
 :func:`launch` runs a :class:`~services.launcher.run.Launcher` to its end and prints the
-per-robot table and one line on how the run ended; Ctrl-C (or SIGTERM) stops every process in
-order and exits 130. :func:`spawn_viewer` opens a live Rerun viewer where there is a display.
+per-robot table and one line on how the run ended (and what became of the recording); a run
+without security starts with a warning on stderr that says what it exposes. Ctrl-C (or SIGTERM)
+stops every process in order and exits 130. :func:`spawn_viewer` opens a live Rerun viewer where there is a display.
 """
 
 from __future__ import annotations
@@ -67,10 +68,13 @@ def launch(
     hosts: str | None = None,
     out=sys.stdout,
     router: str | None = None,
+    insecure: bool = False,
 ) -> int:
     """The ``swarm launch`` command; returns its exit code."""
     launcher = Launcher(scenario, overrides, record, summary, realtime=realtime, viewer_url=viewer_url,
-                        transport=transport, hosts=hosts, router=router)
+                        transport=transport, hosts=hosts, router=router, insecure=insecure)
+    if launcher.insecure_warning:
+        print(f"swarm: warning: {launcher.insecure_warning}", file=sys.stderr, flush=True)
     interrupted: list[int] = []
 
     def on_signal(signum, _frame):
@@ -114,9 +118,9 @@ def _print_outcome(launcher: Launcher, summary: dict, out) -> None:
     """The per-robot table, how the run ended, and each process that crashed, with its log."""
     print(format_table(summary["per_robot"]), file=out)
     why = f" ({summary['detail']})" if summary["state"] != "finished" and summary.get("detail") else ""
-    recorded = f"recorded {launcher.record}" if launcher.record.is_file() else f"no recording at {launcher.record}"
     print(f"swarm: {summary['state']}{why} after {summary['ticks']} ticks ({summary['sim_time_s']:.2f} s sim) "
-          f"in {summary['wall_time_s']:.1f} s wall; {len(launcher.children)} processes; {recorded}", file=out)
+          f"in {summary['wall_time_s']:.1f} s wall; {len(launcher.children)} processes; "
+          f"{launcher.outputs.recording_text}", file=out)
     for crash in launcher.crashed:
         child = launcher.children.get(crash["name"])
         pid, log = (child.process.pid, child.log_path) if child else (None, launcher.log_dir / f"{crash['name']}.log")

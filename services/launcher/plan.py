@@ -28,11 +28,17 @@ forked by that host's spawner (:attr:`ProcessSpec.forked`, see :mod:`services.sp
 other process starts as a fresh interpreter (:meth:`ProcessSpec.command`). A host behind a
 remote shell (``ssh``) gets each command line as one quoted string, and ``--exit-with-stdin``.
 
-Security (:func:`security_mode`) is on by default across hosts and off on one machine's
-loopback; the scenario's ``[security]`` table overrides both. With authentication every
-process gets ``--credentials`` (its own user and password) and the routers the password
-dictionary and the ACL; with TLS every endpoint is ``tls/...``, clients get the run's CA (and,
-with mutual TLS, the client certificate) and routers their certificate.
+Security (:func:`security_mode`): authentication and the generated ACL are on for every run,
+loopback included, unless the scenario says ``[security] enabled = false`` or the launcher was
+asked for ``--insecure`` (:data:`INSECURE_WARNING` says what that exposes); TLS is on by default
+across hosts and an option on one machine. With authentication every process gets
+``--credentials`` (its own user and password) and the routers the password dictionary and the
+ACL; with TLS every endpoint is ``tls/...``, clients get the run's CA (and, with mutual TLS, the
+client certificate) and routers their certificate. A router the run joins (``--router``) knows
+none of that, so joining one needs the run to be insecure.
+
+The recorder writes the recording to a partial file of the run beside it (``--partial``) and
+moves it over ``--output`` once it is complete (see :mod:`swarm.runtime.outputs`).
 """
 
 from __future__ import annotations
@@ -99,12 +105,23 @@ class SecurityMode:
     mtls: bool = False
 
 
-def security_mode(scenario: Scenario, multi_host: bool) -> SecurityMode:
-    """The scenario's ``[security]``; what it leaves unset is on across hosts, off on one machine."""
+#: What a run without authentication exposes; the launcher warns with it.
+INSECURE_WARNING = (
+    "security is off (--insecure or [security] enabled = false): any process that can reach the "
+    "router can join the run without credentials, read all of it (truth included), put 'shutdown' "
+    "on its control key, publish as any robot or as the medium, and stall a robot with a forged inbox"
+)
+
+
+def security_mode(scenario: Scenario, multi_host: bool, insecure: bool = False) -> SecurityMode:
+    """The scenario's ``[security]``: authentication unless it is off there or ``insecure``;
+    TLS as it says, else across hosts only. ``insecure`` turns every part off."""
+    if insecure:
+        return SecurityMode()
     security = scenario.security
     tls = security.tls if security.tls is not None else multi_host
     return SecurityMode(
-        authenticated=security.enabled if security.enabled is not None else multi_host,
+        authenticated=security.enabled,
         tls=tls,
         mtls=tls and (security.mtls if security.mtls is not None else tls),
     )
@@ -155,11 +172,13 @@ class LaunchRequest:
 
     run_id: str
     record: str = "session.rrd"
+    record_partial: str | None = None  # where the recorder writes until the recording is complete
     scenario_args: tuple[str, ...] = ()  # how the medium loads this same scenario (see scenario_args())
     transport: str = "router"
     realtime: float | None = None
     viewer_url: str | None = None
     router: str | None = None  # join the router running at this endpoint instead of starting one
+    insecure: bool = False  # no authentication, ACL or TLS, whatever the scenario says
 
 
 def scenario_args(scenario: str | None, overrides: tuple[str, ...]) -> tuple[str, ...]:
@@ -193,9 +212,12 @@ def check_launch(scenario: Scenario, request: LaunchRequest, hosts: HostsConfig 
     elif any(f.action in ("cut", "restore") for f in scenario.faults):
         raise ScenarioError(scenario.source, "faults", "cut and restore need a multi-host run (--hosts)")
     if request.router is not None:
-        if scenario.security.enabled or scenario.security.tls:
+        mode = security_mode(scenario, hosts is not None, request.insecure)
+        if mode.authenticated or mode.tls:
             raise ScenarioError(scenario.source, "security",
-                                "a router the run joins (--router) cannot know the run's credentials or certificates")
+                                "a router the run joins (--router) cannot know the run's credentials or certificates: "
+                                "join it with --insecure (or [security] enabled = false), which leaves the run open "
+                                "to every process that reaches that router")
         for i, fault in enumerate(scenario.faults):
             if fault.target == "router":
                 raise ScenarioError(scenario.source, f"faults[{i}].target",
@@ -255,7 +277,8 @@ def plan_launch(
                 *security.client(), *args)
         return ProcessSpec(name, kind, argv, place.prefix, kind == "robot" and forks_robots(place.prefix), place.remote)
 
-    recorder = ["--output", request.record, "--dt-s", repr(scenario.dt_s)]
+    recorder = ["--output", request.record, *(["--partial", request.record_partial] if request.record_partial else []),
+                "--dt-s", repr(scenario.dt_s)]
     agents = [r.id for r in scenario.robots if r.role == "agent"]
     if agents:  # named up front: it listens to that robot's inboxes before the first tick
         recorder += ["--rssi-robot", agents[0]]

@@ -1,7 +1,10 @@
 """One run of a scenario as real processes: the :class:`Launcher`.
 
-Starting (:meth:`Launcher.start`): the launcher makes the run's security files when the run is
-secured, plans its processes (:mod:`services.launcher.plan`), starts the routers, waits until
+Before anything starts, the launcher claims the run's output paths
+(:mod:`services.launcher.outputs`): a path another live run is writing is refused.
+
+Starting (:meth:`Launcher.start`): the launcher makes the run's security files (every run but an
+``--insecure`` one), plans its processes (:mod:`services.launcher.plan`), starts the routers, waits until
 the one it joins accepts connections, joins the run itself (to follow progress and build the
 summary), starts the recorder, the medium and the robots, and waits on liveliness tokens until
 all are up. The medium starts ticking once every robot, the recorder and the launcher hold
@@ -15,12 +18,12 @@ processes that die are noted as crashed (:mod:`services.launcher.supervision`).
 Stopping (:meth:`Launcher.stop`): once the medium announces the end the launcher collects the
 last fixes, sends ``shutdown`` and stops everyone in order: robots and medium, then the
 recorder, which finalizes the .rrd, then the router (or the medium hosting it), escalating to
-SIGTERM and SIGKILL after grace periods.
+SIGTERM and SIGKILL after grace periods; then it puts the recording in place if the recorder
+could not.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import secrets
 import tempfile
@@ -29,7 +32,9 @@ from pathlib import Path
 
 from services.launcher.faults import FaultInjector
 from services.launcher.hosts import load_hosts
+from services.launcher.outputs import RunOutputs
 from services.launcher.plan import (
+    INSECURE_WARNING,
     LaunchPlan,
     LaunchRequest,
     RunSecurity,
@@ -44,8 +49,9 @@ from services.launcher.supervision import Child, Supervisor, free_port, wait_lis
 from swarm.core.evaluate import FixRecord
 from swarm.core.messages import END_STATES
 from swarm.core.scenario import Scenario, load_scenario
+from swarm.runtime.outputs import partial_path
 from swarm.runtime.process import Mailbox, Rejections, writable_output
-from swarm.runtime.security import make_tls, read_credentials, write_run_security
+from swarm.runtime.security import make_tls, private_folder, read_credentials, write_run_security
 from swarm.wire import codec
 from swarm.wire.bus import Bus, BusConfig
 from swarm.wire.keys import KeyExprError, Keys
@@ -59,7 +65,8 @@ class Launcher:
     then :meth:`stop` (always, e.g. in ``finally``); :func:`swarm.testing.launched` does so.
 
     ``router``: the endpoint of a router already running, which the run joins instead of
-    starting its own (``swarm launch --router``); runs sharing it are kept apart by their keys."""
+    starting its own (``swarm launch --router``); runs sharing it are kept apart by their keys,
+    and must be ``insecure``: no authentication, access control or TLS (:data:`INSECURE_WARNING`)."""
 
     def __init__(
         self,
@@ -74,6 +81,7 @@ class Launcher:
         transport: str = "router",
         hosts: str | Path | None = None,
         router: str | None = None,
+        insecure: bool = False,
     ) -> None:
         self.hosts = None if hosts is None else load_hosts(hosts)  # raises ScenarioError
         self.scenario_arg = None if scenario is None else str(scenario)
@@ -82,9 +90,11 @@ class Launcher:
         self.record = writable_output(record, "--record")
         self.summary_path = None if summary is None else writable_output(summary, "--summary")
         self.run_id = run_id or secrets.token_hex(4)
-        self.request = LaunchRequest(self.run_id, str(self.record), scenario_args(self.scenario_arg, self.overrides),
-                                     transport, realtime, viewer_url, router)
+        self.request = LaunchRequest(self.run_id, str(self.record), str(partial_path(self.record, self.run_id)),
+                                     scenario_args(self.scenario_arg, self.overrides), transport, realtime, viewer_url,
+                                     router, insecure)
         check_launch(self.scenario, self.request, self.hosts, str(hosts))  # raises ValueError, ScenarioError
+        self.mode = security_mode(self.scenario, multi_host=self.hosts is not None, insecure=insecure)
         self.transport = transport
         self.keys = Keys(self.run_id)
         self.log_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix=f"swarm-{self.run_id}-"))
@@ -104,6 +114,13 @@ class Launcher:
         self.wall_start = time.monotonic()
         self.wall_end: float | None = None
         self.agents = [r.id for r in self.scenario.robots if r.role == "agent"]
+        # Last: nothing after it can fail, so a refused launch holds no path (raises OutputInUseError).
+        self.outputs = RunOutputs(self.record, self.summary_path, self.run_id)
+
+    @property
+    def insecure_warning(self) -> str | None:
+        """What the run exposes when it runs without authentication (None: it authenticates)."""
+        return None if self.mode.authenticated else INSECURE_WARNING
 
     @property
     def children(self) -> dict[str, Child]:
@@ -142,11 +159,13 @@ class Launcher:
 
     def _plan(self) -> LaunchPlan:
         """Make the run's security files (as far as it is secured) and plan its processes."""
-        mode = security_mode(self.scenario, multi_host=self.hosts is not None)
+        mode = self.mode
         # Zenoh ids name the routers in the ACL; Zenoh refuses ids with a leading 0.
         ids = {name: f"{secrets.randbits(60) | 1 << 60:x}" for name in router_names(self.hosts, self.request)}
         folder = self.log_dir / "security"
         credentials, dictionary, acl, tls = {}, None, None, None
+        if mode.authenticated or mode.tls:
+            private_folder(folder)
         if mode.authenticated:
             robots = [r.id for r in self.scenario.robots]
             credentials, dictionary, acl = write_run_security(folder, self.keys, robots, ids)
@@ -156,17 +175,22 @@ class Launcher:
         port = free_port() if self.hosts is None and self.request.router is None else None
         return plan_launch(self.scenario, self.request, self.security, self.hosts, port)
 
-    def _join(self, timeout_s: float) -> None:
-        """Open the launcher's own session, follow the run's keys and hold the launcher's token."""
+    def service_bus_config(self, connect_timeout_s: float = 10.0) -> BusConfig:
+        """A session that joins the started run as the launcher, one of its services: the
+        launcher's credentials and the run's TLS, as far as the run has them."""
         security, tls = self.security, self.security.tls
         login = read_credentials(security.credentials["launcher"]) if "launcher" in security.credentials else None
-        self.bus = Bus(BusConfig(
-            connect=(self.endpoint,), connect_timeout_ms=int(timeout_s * 1000),
+        return BusConfig(
+            connect=(self.endpoint,), connect_timeout_ms=int(connect_timeout_s * 1000),
             user=login and login.user, password=login and login.password,
             tls_ca=str(tls.ca) if tls else None,
             tls_client_certificate=str(tls.client_certificate) if security.mtls else None,
             tls_client_key=str(tls.client_key) if security.mtls else None,
-        ))
+        )
+
+    def _join(self, timeout_s: float) -> None:
+        """Open the launcher's own session, follow the run's keys and hold the launcher's token."""
+        self.bus = Bus(self.service_bus_config(timeout_s))
         post = self.mailbox.post
         self.bus.subscribe(self.keys.truth, lambda k, p: post("truth", k, p))
         self.bus.subscribe(self.keys.pose("*"), lambda k, p: post("pose", k, p))
@@ -291,6 +315,7 @@ class Launcher:
             self.bus.close()
         self.supervisor.stop_routers(router_kind)
         self.poll(0.0)
+        self.outputs.place_recording()
         return run_exit_code(self.progress.state, self.crashed)
 
     # -- reporting ----------------------------------------------------------------------------
@@ -302,7 +327,7 @@ class Launcher:
             self.scenario, overrides=self.overrides, run_id=self.run_id, record=self.record, progress=self.progress,
             fixes=self.records, wall_time_s=end - self.wall_start, processes=self.supervisor.describe(),
             restarted=self.restarted, crashed=self.crashed, rejections_by_source=self.rejections_by_source(),
-            log_dir=self.log_dir,
+            log_dir=self.log_dir, recording=self.outputs.recording,
         )
 
     def rejections_by_source(self) -> dict[str, dict[str, int]]:
@@ -315,7 +340,8 @@ class Launcher:
         return rejection_totals(self.rejections_by_source())
 
     def write_summary(self) -> dict:
+        """The summary, written (whole or not at all) to the summary path if there is one; after
+        it the run holds none of its output paths."""
         summary = self.summary()
-        if self.summary_path is not None:
-            self.summary_path.write_text(json.dumps(summary, indent=2))
+        self.outputs.write_summary(summary)
         return summary

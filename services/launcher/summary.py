@@ -7,7 +7,9 @@ summary's JSON, :func:`run_exit_code` the launcher's exit code.
 
 The summary's keys: ``scenario``, ``source``, ``overrides``, ``seed``, ``run_id``; ``state``
 (``finished``, ``incomplete``, ``aborted``, ...) and ``detail``; ``ticks`` run, ``sim_time_s``,
-``wall_time_s``; ``record`` (the .rrd path); ``versions`` of the packages that ran; ``robots``
+``wall_time_s``; ``record`` (the .rrd path) and ``recording``, what became of it (``complete``,
+``unfinalized``: the launcher moved the file of a recorder that did not finish into place, or
+``none``; see :mod:`services.launcher.outputs`); ``versions`` of the packages that ran; ``robots``
 (id and role); ``fixes`` (every scored fix, by tick then robot) and ``per_robot`` (the table
 ``swarm launch`` prints); ``processes`` (name, kind, pid, exit code of each, spawners too),
 ``restarted`` and ``crashed``; ``events``; ``rejections`` (bad input refused anywhere, per kind)
@@ -129,6 +131,7 @@ def run_summary(
     crashed: list[dict],
     rejections_by_source: dict[str, dict[str, int]],
     log_dir: Path,
+    recording: str = "pending",
 ) -> dict:
     """The run's summary (module docstring)."""
     return {
@@ -143,6 +146,7 @@ def run_summary(
         "sim_time_s": progress.tick * scenario.dt_s,
         "wall_time_s": wall_time_s,
         "record": str(record),
+        "recording": recording,
         "versions": versions(),
         "robots": [{"id": r.id, "role": r.role} for r in scenario.robots],
         "fixes": [r.to_dict() for r in sorted(fixes, key=lambda r: (r.tick, r.robot))],

@@ -1,9 +1,11 @@
 """Authentication and access control for a run: credentials per process and the router's ACL.
 
-With ``[security] enabled = true`` the launcher makes a fresh user and random password for
-every robot and service (never written anywhere but the run's private log folder), gives the
-router the password dictionary, and an access-control list generated from the scenario with
-``default_permission = "deny"``. A robot may then publish only on its own keys (its reply, its
+With security on (every run's default; ``[security] enabled = false`` or ``swarm launch
+--insecure`` turn it off) the launcher makes a fresh user and random password for every robot
+and service (never written anywhere but the run's private folder, see :func:`private_folder`),
+gives the router the password dictionary, and an access-control list generated from the
+scenario with ``default_permission = "deny"``: a session without a user and password of the
+run cannot even connect. A robot may then publish only on its own keys (its reply, its
 pose, its events and bursts sent as itself on any channel), subscribe only to its own inbox and
 the run's control key (hearing them, never putting there), watch the medium's liveliness and
 query only its own spec: it cannot pose as a beacon, another robot or the medium, and cannot
@@ -48,9 +50,21 @@ def make_credentials(names: list[str]) -> dict[str, Credentials]:
     return {name: Credentials(name, secrets.token_urlsafe(24)) for name in names}
 
 
+def private_folder(folder: Path) -> Path:
+    """``folder``, made if missing, owned by this user and open to nobody else (mode 0700), or
+    PermissionError: key material goes only into such a folder. An existing folder is narrowed
+    to 0700 (``mkdir`` leaves one it did not make as it was)."""
+    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+    if folder.is_symlink() or folder.stat().st_uid != os.getuid():
+        raise PermissionError(f"{folder} is not a folder of this user's own: no key material goes there")
+    folder.chmod(0o700)
+    return folder
+
+
 def write_private(path: Path, text: str) -> Path:
-    """Write ``text`` readable by this user only."""
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    """Write ``text`` readable by this user only (a file already there is narrowed to 0600 first)."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o600)
+    os.fchmod(fd, 0o600)
     with os.fdopen(fd, "w") as f:
         f.write(text)
     return path
@@ -122,7 +136,7 @@ def write_run_security(
     clashes = sorted({r for r in robots if reserved_name(r)} | (set(robots) & {*SERVICES, *(routers or {})}))
     if clashes:
         raise ValueError(f"robot ids {clashes} are names of the run's own processes")
-    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+    private_folder(folder)
     credentials = make_credentials([*robots, *SERVICES, *(routers or {})])
     files = {
         name: write_private(folder / f"{name}.credentials.json", json.dumps({"user": c.user, "password": c.password}))
@@ -150,7 +164,7 @@ def make_tls(folder: Path, addresses: list[str], days: int = 2) -> TlsFiles:
     the ``openssl`` command in ``folder`` (0700). Key material never leaves that folder."""
     if shutil.which("openssl") is None:
         raise RuntimeError("TLS needs the openssl command (Debian: apt-get install openssl)")
-    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+    private_folder(folder)
     ca, ca_key = folder / "ca.pem", folder / "ca.key"
     cert, key, csr = folder / "router.pem", folder / "router.key", folder / "router.csr"
     names = sorted({"127.0.0.1", *addresses})

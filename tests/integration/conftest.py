@@ -1,5 +1,6 @@
 import pytest
 
+from swarm.testing import SwarmRun
 from swarm.wire.bus import Bus, BusConfig
 
 pytestmark = pytest.mark.integration
@@ -7,11 +8,14 @@ pytestmark = pytest.mark.integration
 
 @pytest.fixture
 def bus_to():
-    """Open a Bus to a run's router endpoint; closed when the test ends."""
+    """Open a Bus to a run's router, closed when the test ends: ``bus_to(run)`` joins a
+    :class:`SwarmRun` as one of its services (the launcher's credentials and the run's TLS: runs
+    are secured by default), ``bus_to(endpoint)`` is a plain session with no credentials."""
     opened = []
 
-    def connect(endpoint: str) -> Bus:
-        bus = Bus(BusConfig(connect=(endpoint,)))
+    def connect(target: SwarmRun | str) -> Bus:
+        config = target.launcher.service_bus_config() if isinstance(target, SwarmRun) else BusConfig(connect=(target,))
+        bus = Bus(config)
         opened.append(bus)
         return bus
 

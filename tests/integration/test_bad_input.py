@@ -20,7 +20,7 @@ def test_bad_input_is_rejected_counted_and_changes_nothing(swarm_launch, bus_to)
     run = swarm_launch(overrides=overrides)
     keys = Keys(run.run_id)
     run.wait_for_fixes(1)
-    bus = bus_to(run.endpoint)
+    bus = bus_to(run)
     reply = codec.encode_reply(Reply("r1", 0))
     bad_for_medium = {
         "malformed": (keys.reply("r1"), b"\xc1\xc1\xc1"),

@@ -7,13 +7,15 @@ import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from services.recorder import read_session
 from swarm.wire import codec
-from swarm.wire.bus import intersects
+from swarm.runtime.security import read_credentials
+from swarm.wire.bus import Bus, BusConfig, intersects
 from swarm.core.scenario import load_scenario
 from swarm.wire.keys import Keys
 from services.launcher import Launcher
@@ -92,8 +94,9 @@ def test_two_runs_on_one_router_are_kept_apart_by_their_keys_alone(swarm_router,
     heard = []
     bus = bus_to(swarm_router)
     bus.subscribe("swarm/**", lambda key, _p: heard.append(key))
-    first = swarm_launch(overrides=FEW_FIXES + ["seed=1"], router=swarm_router)
-    second = swarm_launch(overrides=FEW_FIXES + ["seed=2"], router=swarm_router)
+    # A router of no run knows none of a run's credentials: runs join it only insecure.
+    first = swarm_launch(overrides=FEW_FIXES + ["seed=1"], router=swarm_router, insecure=True)
+    second = swarm_launch(overrides=FEW_FIXES + ["seed=2"], router=swarm_router, insecure=True)
     assert first.run_id != second.run_id and first.endpoint == second.endpoint == swarm_router
     assert first.wait_finished(120) and second.wait_finished(120)
     assert first.stop() == 0 and second.stop() == 0
@@ -115,7 +118,7 @@ def test_two_runs_on_one_router_are_kept_apart_by_their_keys_alone(swarm_router,
 def test_a_robot_process_subscribes_to_nothing_that_carries_truth(swarm_launch, bus_to):
     run = swarm_launch(overrides=FEW_FIXES)
     keys = Keys(run.run_id)
-    bus = bus_to(run.endpoint)
+    bus = bus_to(run)
     robots = [r.id for r in load_scenario().robots]
     for robot in robots:
         replies = bus.query(keys.introspect(robot), timeout_s=5)
@@ -167,7 +170,7 @@ def test_a_listener_that_cannot_bind_is_named_at_once(tmp_path, monkeypatch, tra
     assert all(c.process.poll() is not None for c in launcher.children.values())
 
 
-def test_sigint_stops_every_process_and_the_recording_verifies(tmp_path, bus_to):
+def test_sigint_stops_every_process_and_the_recording_verifies(tmp_path):
     record, summary = tmp_path / "s.rrd", tmp_path / "s.json"
     launcher = subprocess.Popen(
         [sys.executable, "-m", "swarm.cli", "launch", "--record", str(record), "--summary", str(summary),
@@ -179,14 +182,15 @@ def test_sigint_stops_every_process_and_the_recording_verifies(tmp_path, bus_to)
         assert first.startswith("swarm: run "), first
         run_id, endpoint = first.split()[2], first.split()[4].rstrip(":")
         keys = Keys(run_id)
-        bus = bus_to(endpoint)
-        running = []
-        bus.subscribe(keys.status, lambda _k, p: running.append(codec.decode_status(p)["state"] == "running"))
-        deadline = time.monotonic() + 60
-        while not any(running):  # the run is ticking
-            assert time.monotonic() < deadline, "the run never started"
-            time.sleep(0.05)
-        bus.close()
+        # Secured by default: join with the launcher's credentials, from the run's log folder.
+        login = read_credentials(Path(first.rsplit("logs in ", 1)[1].strip()) / "security" / "launcher.credentials.json")
+        with Bus(BusConfig(connect=(endpoint,), user=login.user, password=login.password)) as bus:
+            running = []
+            bus.subscribe(keys.status, lambda _k, p: running.append(codec.decode_status(p)["state"] == "running"))
+            deadline = time.monotonic() + 60
+            while not any(running):  # the run is ticking
+                assert time.monotonic() < deadline, "the run never started"
+                time.sleep(0.05)
         launcher.send_signal(signal.SIGINT)
         launcher.wait(timeout=120)  # a guard against a hang, not a bound on the stop
     finally:
@@ -202,6 +206,26 @@ def test_sigint_stops_every_process_and_the_recording_verifies(tmp_path, bus_to)
         with pytest.raises(ProcessLookupError):
             os.kill(process["pid"], 0)
     assert rrd_verify(record).returncode == 0
+
+
+def test_a_second_launch_at_a_path_a_live_run_writes_exits_2_naming_that_run(swarm_launch, tmp_path):
+    # Both used to exit 0, and the .rrd both recorders wrote failed `rerun rrd verify`.
+    record, summary = tmp_path / "shared.rrd", tmp_path / "shared.json"
+    first = swarm_launch(overrides=FEW_FIXES, record=record, summary=summary)
+    for option, path in (("--record", record), ("--summary", summary)):
+        others = ["--record", str(tmp_path / "own.rrd")] if option == "--summary" else []
+        second = subprocess.run([sys.executable, "-m", "swarm.cli", "launch", *others, option, str(path)],
+                                capture_output=True, text=True, timeout=60)
+        assert second.returncode == 2, second.stderr
+        assert f"{option} {path.resolve()}" in second.stderr and f"run {first.run_id}" in second.stderr
+        assert "swarm: run " not in second.stdout  # it started nothing
+    assert not (tmp_path / "own.rrd").exists()
+    assert first.wait_finished(timeout_s=120)
+    assert first.stop() == 0
+    assert first.summary["recording"] == "complete"
+    assert rrd_verify(record).returncode == 0
+    assert json.loads(summary.read_text())["run_id"] == first.run_id
+    assert [p.name for p in tmp_path.iterdir() if ".partial" in p.name] == []  # moved into place
 
 
 @pytest.mark.parametrize(

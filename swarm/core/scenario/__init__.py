@@ -126,10 +126,10 @@ class SecurityConfig:
     enforces an access-control list generated from the scenario (:mod:`swarm.runtime.security`): a robot
     may publish only as itself and can never publish truth. ``tls``: every link is TLS, with a
     certificate authority made for the run; ``mtls``: clients must present a certificate of the
-    run's CA too (unset: as ``tls``). Unset, all are on for a multi-host run (``--hosts``) and
-    off on one machine's loopback."""
+    run's CA too (unset: as ``tls``). ``enabled`` is on unless set false (or ``swarm launch
+    --insecure``); ``tls`` and ``mtls``, unset, are on for a multi-host run (``--hosts``) only."""
 
-    enabled: bool | None = None
+    enabled: bool = True
     tls: bool | None = None
     mtls: bool | None = None
 

@@ -135,14 +135,15 @@ def test_a_command_behind_a_remote_shell_is_one_quoted_string_that_ends_with_its
     assert router.command("python") == ["ip", "netns", "exec", "lab-1", "python", "-m", "swarm.cli", *router.argv]
 
 
-def test_security_is_on_across_hosts_off_on_one_machine_and_the_scenario_decides_when_it_says():
-    assert security_mode(DEMO, multi_host=False) == SecurityMode(authenticated=False, tls=False, mtls=False)
+def test_authentication_is_on_everywhere_tls_across_hosts_and_the_scenario_or_insecure_turn_them_off():
+    assert security_mode(DEMO, multi_host=False) == SecurityMode(authenticated=True, tls=False, mtls=False)
     on = security_mode(DEMO, multi_host=True)
     assert on.authenticated and on.tls and on.mtls
-    tls_only = security_mode(load_scenario(overrides=["security.tls=true", "security.mtls=false"]), multi_host=False)
-    assert tls_only.tls and not tls_only.mtls and not tls_only.authenticated
+    tls = security_mode(load_scenario(overrides=["security.tls=true", "security.mtls=false"]), multi_host=False)
+    assert tls.tls and not tls.mtls and tls.authenticated
     plain = security_mode(load_scenario(overrides=["security.enabled=false", "security.tls=false"]), multi_host=True)
     assert not (plain.authenticated or plain.tls or plain.mtls)
+    assert security_mode(load_scenario(overrides=["security.tls=true"]), multi_host=True, insecure=True) == SecurityMode()
 
 
 def test_a_secured_run_gives_each_process_its_own_credentials_and_the_routers_what_they_enforce(tmp_path):
@@ -165,10 +166,12 @@ def test_a_secured_run_gives_each_process_its_own_credentials_and_the_routers_wh
 
 
 def test_a_launch_its_options_cannot_run_is_refused_before_anything_starts():
-    joined = LaunchRequest("run1", router="tcp/127.0.0.1:7447")
+    joined = LaunchRequest("run1", router="tcp/127.0.0.1:7447", insecure=True)
     check_launch(DEMO, joined)
-    with pytest.raises(ScenarioError, match="security"):
-        check_launch(load_scenario(overrides=["security.enabled=true"]), joined)
+    check_launch(load_scenario(overrides=["security.enabled=false"]), LaunchRequest("run1", router=joined.router))
+    for secured in (DEMO, load_scenario(overrides=["security.enabled=false", "security.tls=true"])):
+        with pytest.raises(ScenarioError, match="--insecure"):  # secured by default, or by TLS alone
+            check_launch(secured, LaunchRequest("run1", router=joined.router))
     with pytest.raises(ScenarioError, match="faults"):
         check_launch(load_scenario(overrides=['faults=[{tick = 5, action = "kill", target = "router"}]']), joined)
     with pytest.raises(ValueError, match="one host"):
