@@ -107,6 +107,25 @@ def test_a_dead_recorder_is_reported_and_the_swarm_goes_on(swarm_launch):
     summary = run.summary
     assert [c["name"] for c in summary["crashed"]] == ["recorder"]
     assert summary["state"] == "finished" and len(summary["fixes"]) == 8
+    # It never moved its partial file over the target: the launcher did, and says so.
+    assert summary["recording"] == "unfinalized"
+    assert [p.name for p in run.record.parent.iterdir() if ".partial" in p.name] == []
+    # A valid .rrd without its footer (`rerun rrd verify` asks for one): it reads back.
+    assert read_session(str(run.record)).recordings == [("rssi-swarm", run.run_id)]
+
+
+def test_a_killed_recorders_recording_is_put_in_place_and_the_launch_says_so(tmp_path):
+    record = tmp_path / "s.rrd"
+    record.write_text("an older run's recording")
+    done = subprocess.run([sys.executable, "-m", "swarm.cli", "launch", "--record", str(record),
+                           "--summary", str(tmp_path / "s.json"), "--set", "agent.fixes=2",
+                           "--set", 'faults=[{tick = 50, action = "kill", target = "recorder"}]'],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 1  # the recorder died
+    assert f"the recorder did not finish {record}: moved what it wrote into place" in done.stdout
+    summary = json.loads((tmp_path / "s.json").read_text())
+    assert summary["recording"] == "unfinalized"
+    assert read_session(str(record)).recordings == [("rssi-swarm", summary["run_id"])]  # the older file replaced
 
 
 def test_a_bad_scenario_exits_2_naming_the_key_and_starts_nothing(tmp_path):

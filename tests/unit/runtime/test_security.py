@@ -4,10 +4,12 @@ Flows are the router's: ``ingress`` is what a robot sends into it, ``egress`` wh
 the robot. A message a robot only receives must never be allowed ``ingress`` from it.
 """
 
+import os
+
 import pytest
 
 from swarm.wire.keys import Keys
-from swarm.runtime.security import SERVICES, access_control, write_run_security
+from swarm.runtime.security import SERVICES, access_control, private_folder, write_run_security
 
 KEYS = Keys("run1")
 ROBOTS = ["A", "r1"]
@@ -82,3 +84,19 @@ def test_a_robot_gets_no_rule_of_a_robot_whose_id_starts_with_its_own():
     assert policy["rules"] and not [r for r in policy["rules"] if r.startswith("robot-r1-x-")]
     granted = {k for r in acl["rules"] if r["id"] in policy["rules"] for k in r["key_exprs"]}
     assert KEYS.reply("r1-x") not in granted and KEYS.reply("r1") in granted
+
+
+def test_key_material_goes_only_into_a_folder_of_this_users_own_open_to_nobody_else(tmp_path):
+    folder = tmp_path / "security"
+    folder.mkdir(mode=0o755)
+    (folder / "r1.credentials.json").write_text("left open by someone")
+    (folder / "r1.credentials.json").chmod(0o644)
+    files, dictionary, acl = write_run_security(folder, KEYS, ROBOTS)
+    for path in [folder, *files.values(), dictionary, acl]:
+        assert path.stat().st_mode & 0o077 == 0, path  # an open folder or file is narrowed, not reused as it was
+    if os.geteuid() == 0:  # only root can hand a folder to another user
+        foreign = tmp_path / "foreign"
+        foreign.mkdir()
+        os.chown(foreign, 65534, -1)
+        with pytest.raises(PermissionError, match="own"):
+            private_folder(foreign)

@@ -3,18 +3,23 @@ read (the plan: test_launch_plan.py; the runs themselves: integration)."""
 
 from __future__ import annotations
 
+import json
+import os
 import socket
 
 import pytest
 
 from services.launcher.faults import FaultSchedule
 from services.launcher.hosts import HostConfig
+from services.launcher.outputs import RunOutputs
+from services.launcher.plan import LaunchRequest, plan_launch
 from services.launcher.summary import run_exit_code
 from services.launcher.supervision import wait_listening
 from swarm.cli import build_parser, main
-from swarm.core.scenario import FaultConfig
+from swarm.core.scenario import FaultConfig, load_scenario
 from swarm.processes import bus_config, router_config
 from swarm.runtime.exits import ExitCode
+from swarm.runtime.outputs import claim_output, partial_path
 from swarm.runtime.process import OutputPathError, writable_output
 
 
@@ -142,3 +147,77 @@ def test_the_fault_schedule_gives_each_fault_once_in_tick_order():
 ])
 def test_the_launchers_exit_code_says_how_the_run_ended(state, crashed, code):
     assert run_exit_code(state, crashed) == code
+
+
+def test_joining_a_router_needs_insecure_since_runs_are_secured_by_default(tmp_path, capsys):
+    code = main(["launch", "--router", "tcp/127.0.0.1:7447", "--record", str(tmp_path / "s.rrd")])
+    assert code == ExitCode.USAGE
+    err = capsys.readouterr().err
+    assert "--router" in err and "--insecure" in err and not (tmp_path / "s.rrd").exists()
+    with pytest.raises(SystemExit):
+        main(["launch", "--help"])
+    assert "--insecure" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("option", ["--record", "--summary"])
+def test_a_launch_at_a_path_a_live_run_holds_exits_2_naming_the_path_and_the_run(tmp_path, capsys, option):
+    path = tmp_path / ("s.json" if option == "--summary" else "s.rrd")
+    held = claim_output(path, "live-run")
+    try:
+        code = main(["launch", "--record", str(tmp_path / "other.rrd"), option, str(path)])
+    finally:
+        held.release()
+    assert code == ExitCode.USAGE
+    err = capsys.readouterr().err
+    assert f"{option} {path.resolve()}" in err and "run live-run" in err
+    # It started nothing and left every path free: the same launch now gets both.
+    assert not (tmp_path / "other.rrd").exists() and not path.exists()
+    RunOutputs(tmp_path / "other.rrd", path if option == "--summary" else None, "next").release()
+
+
+def test_the_summary_is_replaced_whole_never_rewritten_in_place(tmp_path):
+    summary = tmp_path / "s.json"
+    summary.write_text('{"run_id": "older"}')
+    os.link(summary, tmp_path / "older.json")  # the older file's own inode, as a reader holding it sees it
+    outputs = RunOutputs(tmp_path / "s.rrd", summary, "new")
+    outputs.write_summary({"run_id": "new", "fixes": list(range(1000))})
+    assert json.loads((tmp_path / "older.json").read_text()) == {"run_id": "older"}  # never truncated or mixed
+    assert json.loads(summary.read_text()) == {"run_id": "new", "fixes": list(range(1000))}
+    RunOutputs(tmp_path / "s.rrd", summary, "after").release()  # written, the paths are free
+
+
+def test_a_recording_is_placed_by_the_recorder_or_from_the_partial_file_it_left(tmp_path):
+    record = tmp_path / "s.rrd"
+    record.write_bytes(b"older")
+    left = RunOutputs(record, None, "killed")
+    left.partial.write_bytes(b"what a killed recorder wrote")
+    assert left.place_recording() == "unfinalized" and record.read_bytes() == b"what a killed recorder wrote"
+    assert not left.partial.exists() and "did not finish" in left.recording_text
+    nothing = RunOutputs(record, None, "failed-to-start")
+    assert nothing.place_recording() == "none" and record.read_bytes() == b"what a killed recorder wrote"
+    finished = RunOutputs(record, None, "finished")
+    os.replace(_written(finished.partial, b"complete"), record)  # what the recorder does once it is done
+    assert finished.place_recording() == "complete" and finished.recording_text == f"recorded {record}"
+    with pytest.raises(OutputPathError, match="--record file too"):
+        RunOutputs(record, record, "same")
+
+
+def _written(path, data: bytes):
+    path.write_bytes(data)
+    return path
+
+
+def test_the_recorder_is_told_the_target_and_its_runs_partial_file(tmp_path):
+    record = tmp_path / "s.rrd"
+    outputs = RunOutputs(record, None, "run1")
+    try:
+        request = LaunchRequest("run1", str(record), str(outputs.partial))
+        recorder = next(s for s in plan_launch(load_scenario(), request, port=7000).members if s.kind == "recorder")
+    finally:
+        outputs.release()
+    argv = list(recorder.argv)
+    assert argv[argv.index("--output") + 1] == str(record)
+    assert argv[argv.index("--partial") + 1] == str(partial_path(record, "run1"))
+    assert partial_path(record, "run1").parent == record.parent  # one rename within one directory
+    parsed = build_parser().parse_args(argv)
+    assert (parsed.output, parsed.partial) == (str(record), str(partial_path(record, "run1")))
