@@ -3,7 +3,11 @@
 For each N it measures, side by side in one run on this machine:
 
 - ``runtime``: the real swarm (3 beacons + N - 3 agents running the paper protocol, dt = 10 ms,
-  recorder on) over ``--transport`` (default ``embedded``: the medium's session is the router);
+  recorder on) over ``--transport`` (default ``embedded``: the medium's session is the router),
+  secured as every run is by default (per-process credentials, the generated access-control
+  list; ``--insecure`` measures it without);
+- ``insecure`` (with ``--compare-security``): the same swarm right after it, without
+  authentication or access control, and the secure run's cost against it;
 - ``null``: N processes that only answer the tick (decode the Inbox, encode a Reply) over the
   same transport, driven by this process (with ``--transport router`` that is the naive one);
 - ``naive``: the same null swarm through a separate router process (one put per robot per tick,
@@ -17,7 +21,7 @@ shares with the other robots: they are forked by one spawner, see services/spawn
 medium's and the recorder's RSS; plus the ratios runtime/null and null/naive.
 Timing figures belong here, never in tests (the machine is shared and noisy).
 
-    python tools/bench_runtime.py [--quick | --max] [--json PATH]
+    python tools/bench_runtime.py [--quick | --max] [--insecure | --compare-security] [--json PATH]
 """
 
 from __future__ import annotations
@@ -94,11 +98,14 @@ def pss_mib(pid: int) -> float:
     return _kib_field_mib(f"/proc/{pid}/smaps_rollup", "Pss:")
 
 
-def measure_runtime(n: int, ticks: int, transport: str, workdir: Path) -> dict:
-    """Run the real swarm; figures from the medium's timing and /proc of every process."""
+def measure_runtime(n: int, ticks: int, transport: str, workdir: Path, insecure: bool = False) -> dict:
+    """Run the real swarm (secured unless ``insecure``); figures from the medium's timing and
+    /proc of every process."""
     path = workdir / f"bench-{n}.toml"
     path.write_text(scenario_toml(n, ticks))
-    launcher = Launcher(path, record=workdir / f"bench-{n}-{transport}.rrd", transport=transport, log_dir=workdir / f"logs-{n}")
+    name = f"{n}-{transport}{'-insecure' if insecure else ''}"
+    launcher = Launcher(path, record=workdir / f"bench-{name}.rrd", transport=transport, log_dir=workdir / f"logs-{name}",
+                        insecure=insecure)
     try:
         began = time.monotonic()
         launcher.start(timeout_s=120)
@@ -117,7 +124,8 @@ def measure_runtime(n: int, ticks: int, transport: str, workdir: Path) -> dict:
     if not ok or not timing:
         raise RuntimeError(f"runtime N={n} did not finish: {launcher.progress.detail}; logs in {launcher.log_dir}")
     return {
-        "n": n, "pattern": "runtime", "transport": transport, "ticks": timing["ticks"],
+        "n": n, "pattern": "insecure" if insecure else "runtime", "transport": transport, "secured": not insecure,
+        "ticks": timing["ticks"],
         "ticks_per_s": timing["ticks_per_s"], "rtf": timing["ticks_per_s"] * DT_S,
         "p50_ms": timing["p50_ms"], "p99_ms": timing["p99_ms"],
         "cpu_s_per_robot_tick": cpu / (n * timing["ticks"]),
@@ -212,20 +220,26 @@ def measure_null(n: int, ticks: int, pattern: str, workdir: Path, transport: str
 
 
 def bench(
-    ns, transport: str = "embedded", workdir: Path | None = None, out=sys.stdout, ticks: int | None = None
+    ns, transport: str = "embedded", workdir: Path | None = None, out=sys.stdout, ticks: int | None = None,
+    security: str = "on",
 ) -> list[dict]:
-    """Measure every pattern at every N (``ticks`` each, by default :func:`ticks_for` N);
-    returns the rows (and prints them as they come)."""
+    """Measure every pattern at every N (``ticks`` each, by default :func:`ticks_for` N), the
+    runtime secured (``security`` ``on``), not (``off``) or both one after the other
+    (``compare``); returns the rows (and prints them as they come)."""
     workdir = workdir or Path(tempfile.mkdtemp(prefix="bench-runtime-"))
     rows = []
     for n in ns:
         count = ticks or ticks_for(n)
-        group = [measure_runtime(n, count, transport, workdir), measure_null(n, count, "null", workdir, transport),
-                 measure_null(n, count, "naive", workdir)]
-        runtime, null, naive = group
-        runtime["ratio_to_null"] = runtime["ticks_per_s"] / null["ticks_per_s"]
-        runtime["ratio_to_naive"] = runtime["ticks_per_s"] / naive["ticks_per_s"]
+        runtime = measure_runtime(n, count, transport, workdir, insecure=security == "off")
+        insecure = [measure_runtime(n, count, transport, workdir, insecure=True)] if security == "compare" else []
+        null, naive = measure_null(n, count, "null", workdir, transport), measure_null(n, count, "naive", workdir)
+        for row in [runtime, *insecure]:
+            row["ratio_to_null"] = row["ticks_per_s"] / null["ticks_per_s"]
+            row["ratio_to_naive"] = row["ticks_per_s"] / naive["ticks_per_s"]
+        for row in insecure:  # what security costs: the secure run's time per tick over the insecure one's
+            row["security_cost"] = row["ticks_per_s"] / runtime["ticks_per_s"] - 1.0
         null["ratio_to_naive"] = null["ticks_per_s"] / naive["ticks_per_s"]
+        group = [runtime, *insecure, null, naive]
         rows += group
         for row in group:
             print(format_row(row), file=out, flush=True)
@@ -242,9 +256,11 @@ def format_row(row: dict) -> str:
         ratio = f"{row['ratio_to_null']:.2f} x null, {row['ratio_to_naive']:.2f} x naive"
     elif "ratio_to_naive" in row:
         ratio = f"{row['ratio_to_naive']:.2f} x naive"
+    if "security_cost" in row:
+        ratio += f"; security costs {100 * row['security_cost']:+.1f} % per tick"
     extra = ""
-    if row["pattern"] == "runtime":
-        extra = (f"  (started in {row['start_s']:.1f} s; robot PSS {row['pss_mib_robot']:.1f} MiB; "
+    if row["pattern"] in ("runtime", "insecure"):
+        extra = (f"  ({'secured, ' if row['secured'] else 'no security, '}started in {row['start_s']:.1f} s; robot PSS {row['pss_mib_robot']:.1f} MiB; "
                  f"medium {row['rss_mib_medium']:.0f} MiB, recorder {row['rss_mib_recorder']:.0f} MiB)")
     return (f"{row['n']:>4} {row['pattern']:<8} {row['ticks_per_s']:>8.0f} {row['rtf']:>5.2f} {row['p50_ms']:>7.2f} "
             f"{row['p99_ms']:>7.2f} {1e6 * row['cpu_s_per_robot_tick']:>9.0f} {row['rss_mib_robot']:>7.1f} {ratio:>28}{extra}")
@@ -260,15 +276,21 @@ def main(argv: list[str] | None = None) -> int:
     group.add_argument("--max", action="store_true", help=f"N = {MAX_NS}")
     parser.add_argument("--n", type=int, action="append", help="measure these N instead (at least 4: 3 beacons and an agent)")
     parser.add_argument("--transport", choices=("router", "embedded"), default="embedded")
+    security = parser.add_mutually_exclusive_group()
+    security.add_argument("--insecure", action="store_true", help="measure the runtime without security")
+    security.add_argument("--compare-security", action="store_true",
+                          help="measure the runtime secured and then without security, at each N")
     parser.add_argument("--json", default=None, type=output_path, help="write the rows as JSON here")
     args = parser.parse_args(argv)
     if args.n and min(args.n) < 4:
         parser.error(f"--n must be at least 4 (3 beacons and an agent), got {min(args.n)}")
     ns = args.n or (QUICK_NS if args.quick else MAX_NS if args.max else DEFAULT_NS)
     started = time.monotonic()
-    print(f"bench_runtime: N = {list(ns)}, dt = {DT_S * 1e3:.0f} ms, {os.cpu_count()} cores; runtime transport {args.transport}")
+    mode = "compare" if args.compare_security else "off" if args.insecure else "on"
+    print(f"bench_runtime: N = {list(ns)}, dt = {DT_S * 1e3:.0f} ms, {os.cpu_count()} cores; runtime transport "
+          f"{args.transport}, security {dict(on='on', off='off', compare='on, then off')[mode]}")
     print(HEADER)
-    rows = bench(ns, args.transport)
+    rows = bench(ns, args.transport, security=mode)
     print(f"bench_runtime: {time.monotonic() - started:.0f} s")
     if args.json:
         Path(args.json).write_text(json.dumps({"dt_s": DT_S, "transport": args.transport, "rows": rows}, indent=2))
