@@ -24,8 +24,8 @@ After each run it checks invariants (:data:`CHECKS`) and lists every violation:
   fix older than its death);
 - the fixes of agents no fault touched equal the batch run's of the same scenario (up to the
   first beacon fault: after it, failover timing is wall time, which the batch does not model);
-- every injected message was rejected and counted (or the outside client was refused, where
-  security is on);
+- every injected message was rejected and counted where the run is insecure (odd seeds on one
+  host), and the outside client was refused where security is on (the default);
 - after a failover every other agent stays in the original frame;
 - the launcher's exit code matches what happened.
 
@@ -789,7 +789,8 @@ class Launched:
     timed_out: bool
 
 
-def launch_run(overrides: list[str], schedule: list[Fault], workdir: Path, hosts: Path | None) -> Launched:
+def launch_run(overrides: list[str], schedule: list[Fault], workdir: Path, hosts: Path | None,
+               insecure: bool = False) -> Launched:
     """Launch one run and inject while it runs. The launcher is stopped (SIGINT: it stops its
     children in order) if this tool is interrupted or the run overstays :data:`RUN_TIMEOUT_S`."""
     token = secrets.token_hex(8)
@@ -797,6 +798,7 @@ def launch_run(overrides: list[str], schedule: list[Fault], workdir: Path, hosts
     command = [sys.executable, "-m", "swarm.cli", "launch", SCENARIO, "--record", str(workdir / "run.rrd"),
                "--summary", str(summary_path), "--realtime", repr(REALTIME)]
     command += ["--hosts", str(hosts)] if hosts else []
+    command += ["--insecure"] if insecure else []
     for item in overrides:
         command += ["--set", item]
     launcher = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -833,10 +835,11 @@ def launch_run(overrides: list[str], schedule: list[Fault], workdir: Path, hosts
     return Launched(summary, code, tree, left, injection, timed_out.is_set())
 
 
-def security_on(scenario: Scenario, multi_host: bool) -> bool:
-    """Whether the run authenticates its clients (as the launcher decides: unset, on across hosts)."""
-    enabled = scenario.security.enabled
-    return enabled if enabled is not None else multi_host
+def runs_insecure(seed: int, multi_host: bool) -> bool:
+    """Whether run ``seed`` is launched with ``--insecure``. Security is on by default, where the
+    outside client must be refused; odd seeds of single-host runs turn it off so that what the
+    client injects reaches the processes and is checked against their rejection counts."""
+    return not multi_host and seed % 2 == 1
 
 
 def run_one(seed: int, workdir: Path, kinds: tuple[str, ...], lab: "Lab | None" = None) -> dict:
@@ -848,13 +851,14 @@ def run_one(seed: int, workdir: Path, kinds: tuple[str, ...], lab: "Lab | None" 
     hosts = lab.hosts_file(workdir / "hosts.toml", base, cut) if lab and cut else None
     overrides = run_overrides(seed, schedule, lab.cut_hosts(cut) if hosts else None)
     scenario = load_scenario(SCENARIO, overrides)
-    run = launch_run(overrides, schedule, workdir, hosts)
+    insecure = runs_insecure(seed, hosts is not None)
+    run = launch_run(overrides, schedule, workdir, hosts, insecure)
     summary, injection = run.summary, run.injection
     facts = RunFacts(
         scenario=scenario, schedule=schedule, summary=summary,
         recording=verify_recording(workdir / "run.rrd", any(f.action == "kill" and f.target == "recorder" for f in schedule)),
         batch_fixes=batch_fixes(overrides, workdir), tree=run.tree, survivors=run.survivors, launcher_code=run.code,
-        injection=injection, security_on=security_on(scenario, hosts is not None), timed_out=run.timed_out,
+        injection=injection, security_on=scenario.security.enabled and not insecure, timed_out=run.timed_out,
     )
     found = violations(facts) if summary else ["the launcher wrote no summary"]
     return {
