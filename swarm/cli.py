@@ -143,6 +143,8 @@ def build_parser() -> argparse.ArgumentParser:
     _bus_args(p)
     _scenario_args(p, positional=False)
     p.add_argument("--wait-for", default="", help="comma-separated services to wait for before tick 0")
+    p.add_argument("--ack-from", default="",
+                   help="comma-separated consumers whose acknowledgement of the end of the run to wait for")
     p.add_argument("--listen", default=None, metavar="ENDPOINT",
                    help="host the router in the medium's own session, listening here (instead of --connect)")
     _router_args(p)
@@ -212,7 +214,8 @@ def main(argv: list[str] | None = None) -> int:
                 bus_config = _router_config(args, (args.listen,))
             else:
                 bus_config = _bus_config(args)
-            return run_medium(scenario, args.run, bus_config, wait_for, args.realtime, args.start_timeout)
+            ack_from = tuple(s for s in args.ack_from.split(",") if s)
+            return run_medium(scenario, args.run, bus_config, wait_for, args.realtime, args.start_timeout, ack_from)
         if args.command == "robot":
             from services.robot import run_robot
 

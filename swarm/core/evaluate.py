@@ -176,6 +176,43 @@ class FixScorer:
         return self.counts[robot]
 
 
+class ScoredFixes:
+    """The scored fixes a consumer of the medium's ``fix/<robot>`` key has, once each.
+
+    The medium scores every fix once and announces in its final status how many it published
+    per robot (swarm.wire.protocol); a record that arrives again (after a reconnection) has the
+    same ``(robot, index)`` and is not counted twice. :meth:`complete` says whether the counts
+    announced have been reached, which is when the consumer may acknowledge the end of the run.
+    """
+
+    def __init__(self, keep_records: bool = True) -> None:
+        #: Whether :attr:`records` keeps every record (a summary lists them) or stays empty (a
+        #: consumer that handles each record once only needs the counts).
+        self.keep_records = keep_records
+        self.records: list[FixRecord] = []
+        self.counts: Counter[str] = Counter()
+        self._seen: set[tuple[str, int]] = set()
+
+    def add(self, record: FixRecord) -> bool:
+        """Keep ``record``; False when it was already there (the same fix sent again)."""
+        key = (record.robot, record.index)
+        if key in self._seen:
+            return False
+        self._seen.add(key)
+        self.counts[record.robot] += 1
+        if self.keep_records:
+            self.records.append(record)
+        return True
+
+    def scored(self, robot: str) -> int:
+        """How many records of ``robot`` are in."""
+        return self.counts[robot]
+
+    def complete(self, announced: dict[str, int]) -> bool:
+        """Whether every robot's count in ``announced`` (the final status's ``scored``) is in."""
+        return all(self.counts[robot] >= n for robot, n in announced.items())
+
+
 class LatencyHistogram:
     """Percentiles of a run's tick latencies in constant memory (a run may last days).
 

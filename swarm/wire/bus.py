@@ -1,9 +1,10 @@
 """The message bus: a thin layer over a Zenoh session. The only module that imports zenoh.
 
 Callbacks run on Zenoh's threads; every process here pushes what arrives into one queue and
-handles it on its main thread. A Zenoh session with callback subscribers keeps non-daemon
-threads alive, so a process must close its :class:`Bus` (``with Bus(...)`` or ``finally``)
-before it exits, or the interpreter never finishes (notes/library-facts.md).
+handles it on its main thread. A Zenoh session with callback subscribers keeps threads alive
+that are not daemon threads: the interpreter waits for them at exit and never finishes unless
+the session is closed first. So a process must close its :class:`Bus` (``with Bus(...)`` or
+``finally``) before it exits.
 """
 
 from __future__ import annotations

@@ -18,6 +18,7 @@ import numpy as np
 
 from swarm.core.scenario import ScenarioError, convert
 from swarm.core.estimators import Fix
+from swarm.core.evaluate import FixRecord
 from swarm.core.messages import Burst, Inbox, PublishedFix, Reply, RobotSpec, Source
 
 VERSION = 2
@@ -310,6 +311,87 @@ def decode_truth(payload: bytes) -> tuple[int, tuple[str, ...], tuple[str, ...],
     return _field(d, "tick", int), ids, roles, poses
 
 
+# --- Scored fix ----------------------------------------------------------------------------
+
+
+def _optional_float(value: float | None) -> float | None:
+    return None if value is None else float(value)
+
+
+def encode_fix_record(record: FixRecord) -> bytes:
+    """A fix the medium scored against the truth of its tick (every float a float64, exact)."""
+    cov = record.covariance
+    return _pack(
+        "fix",
+        {
+            "robot": record.robot,
+            "tick": record.tick,
+            "index": record.index,
+            "t": float(record.sim_time_s),
+            "method": record.method,
+            "truth": [float(v) for v in record.truth],
+            "truth_hdg": float(record.truth_heading_rad),
+            "est": None if record.estimate is None else [float(v) for v in record.estimate],
+            "hdg": _optional_float(record.heading_rad),
+            "err": _optional_float(record.error_m),
+            "hdg_err": _optional_float(record.heading_error_rad),
+            "reason": record.reason,
+            "cov": None if cov is None else [float(v) for row in cov for v in row],
+            "cov_n": 0 if cov is None else len(cov),
+        },
+    )
+
+
+def _optional_number(d: dict, name: str) -> float | None:
+    value = _field(d, name, (int, float), optional=True)
+    return None if value is None else float(value)
+
+
+def decode_fix_record(payload: bytes) -> FixRecord:
+    d = unpack(payload, "fix")
+    estimate, cov, n = d.get("est"), d.get("cov"), _field(d, "cov_n", int)
+    if cov is not None and n < 1:
+        raise CodecError("field", "cov_n: a covariance needs at least one row")
+    covariance = None if cov is None else _floats(cov, "cov", n * n)
+    record = FixRecord(
+        robot=_field(d, "robot", str),
+        tick=_field(d, "tick", int),
+        index=_field(d, "index", int),
+        sim_time_s=float(_field(d, "t", (int, float))),
+        method=_field(d, "method", str),
+        truth=_floats(d.get("truth"), "truth", 3),
+        truth_heading_rad=float(_field(d, "truth_hdg", (int, float))),
+        estimate=None if estimate is None else _floats(estimate, "est", 3),
+        heading_rad=_optional_number(d, "hdg"),
+        error_m=_optional_number(d, "err"),
+        heading_error_rad=_optional_number(d, "hdg_err"),
+        reason=_field(d, "reason", str, optional=True),
+        covariance=None if covariance is None else tuple(covariance[i * n:(i + 1) * n] for i in range(n)),
+    )
+    if (record.estimate is None) != (record.error_m is None) or (record.estimate is None) == (record.reason is None):
+        raise CodecError("field", "a scored fix has an estimate and its error, or a reason, never both")
+    return record
+
+
+def encode_ack(service: str, scored: dict[str, int]) -> bytes:
+    """``service`` holds the final status and ``scored[robot]`` scored fixes of each robot."""
+    return _pack("ack", {"service": service, "scored": dict(scored)})
+
+
+def _counts(d: dict, name: str) -> dict[str, int]:
+    counts = _field(d, name, dict)
+    if not all(isinstance(k, str) and isinstance(v, int) and not isinstance(v, bool) and v >= 0
+               for k, v in counts.items()):
+        raise CodecError("field", f"{name}: expected robot -> count")
+    return counts
+
+
+def decode_ack(payload: bytes) -> tuple[str, dict[str, int]]:
+    """``(service, scored)`` of an acknowledgement."""
+    d = unpack(payload, "ack")
+    return _field(d, "service", str), _counts(d, "scored")
+
+
 # --- Spec, status, events, control --------------------------------------------------------
 
 
@@ -325,17 +407,25 @@ def decode_spec(payload: bytes) -> RobotSpec:
         raise CodecError("field", str(exc)) from None
 
 
-def encode_status(state: str, tick: int, fixes: dict[str, int], detail: str = "") -> bytes:
-    return _pack("status", {"state": state, "tick": tick, "fixes": fixes, "detail": detail})
+def encode_status(state: str, tick: int, fixes: dict[str, int], detail: str = "",
+                  scored: dict[str, int] | None = None) -> bytes:
+    """The medium's progress: ``fixes`` per robot as its replies counted them, ``scored`` the
+    scored fixes it published per robot (final once ``state`` is an end state)."""
+    body = {"state": state, "tick": tick, "fixes": fixes, "detail": detail}
+    if scored is not None:
+        body["scored"] = dict(scored)
+    return _pack("status", body)
 
 
 def decode_status(payload: bytes) -> dict:
+    """``{"state", "tick", "fixes", "detail", "scored"}`` (``scored`` empty when not sent)."""
     d = unpack(payload, "status")
     fixes = _field(d, "fixes", dict)
     if not all(isinstance(k, str) and isinstance(v, int) for k, v in fixes.items()):
         raise CodecError("field", "fixes: expected robot -> count")
+    scored = _counts(d, "scored") if "scored" in d else {}
     return {"state": _field(d, "state", str), "tick": _field(d, "tick", int), "fixes": fixes,
-            "detail": _field(d, "detail", str)}
+            "detail": _field(d, "detail", str), "scored": scored}
 
 
 def encode_event(tick: int, kind: str, robot: str, text: str, **extra: Any) -> bytes:

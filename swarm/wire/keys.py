@@ -11,6 +11,9 @@ key                                 publisher                      meaning
 ``swarm/<run>/tx/<channel>/<robot>`` robot                         a Burst sent on ``channel``
 ``swarm/<run>/pose/<robot>``        robot                          a fix the robot made
 ``swarm/<run>/truth``               medium                         every robot's true pose, a tick
+``swarm/<run>/fix/<robot>``         medium                         a fix scored against truth
+``swarm/<run>/ack/<service>``       launcher, recorder             it holds the final status and
+                                                                   every scored fix it counts
 ``swarm/<run>/spec/<robot>``        medium (queryable)             what a robot is told at start
 ``swarm/<run>/status``              medium                         running / finished / aborted
 ``swarm/<run>/event/<source>``      any process                    events for the log
@@ -31,6 +34,16 @@ NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 class KeyExprError(ValueError):
     """A key expression that is not one of this run's keys."""
+
+    #: The rejection kind a receiving process counts it under.
+    reason = "key"
+
+
+class SenderMismatch(KeyExprError):
+    """A key of this run on which a payload claims to come from someone else than the sender
+    the key names (a process publishes only on its own keys)."""
+
+    reason = "mismatch"
 
 
 def _name(value: str, what: str) -> str:
@@ -69,6 +82,14 @@ class Keys:
 
     def pose(self, robot: str = "*") -> str:
         return self._key("pose", robot, what="robot")
+
+    def fix(self, robot: str = "*") -> str:
+        """A fix of ``robot`` scored by the medium (truth inside: services only)."""
+        return self._key("fix", robot, what="robot")
+
+    def ack(self, service: str = "*") -> str:
+        """A consumer's acknowledgement of the end of the run (swarm.wire.protocol)."""
+        return self._key("ack", service, what="service")
 
     def spec(self, robot: str = "*") -> str:
         return self._key("spec", robot, what="robot")
@@ -116,11 +137,27 @@ class Keys:
             raise KeyExprError(f"{key!r} is not a key of run {self.run!r}")
         kind, fields = parts[2], parts[3:]
         arity = {
-            "rx": 1, "reply": 1, "tx": 2, "pose": 1, "spec": 1, "truth": 0, "status": 0,
-            "control": 0, "event": 1, "introspect": 1, "alive": 2,
+            "rx": 1, "reply": 1, "tx": 2, "pose": 1, "fix": 1, "ack": 1, "spec": 1, "truth": 0,
+            "status": 0, "control": 0, "event": 1, "introspect": 1, "alive": 2,
         }
         if kind not in arity or len(fields) != arity[kind] or not all(NAME.match(f) for f in fields):
             raise KeyExprError(f"{key!r} is not a well-formed {kind!r} key")
         if kind == "tx" and not fields[0].isdigit():
             raise KeyExprError(f"{key!r}: channel {fields[0]!r} is not a number")
         return (kind, *fields)
+
+    def sender(self, key: str, claimed: str) -> str:
+        """The sender a concrete key names (its last field), checked against the one its
+        payload claims; ``sender("swarm/r/pose/r1", "r1") == "r1"``.
+
+        Raises
+        ------
+        KeyExprError
+            When ``key`` is not a well-formed key of this run (``reason`` ``"key"``).
+        SenderMismatch
+            When the payload claims another sender (``reason`` ``"mismatch"``).
+        """
+        kind, *fields = self.parse(key)
+        if not fields or fields[-1] != claimed:
+            raise SenderMismatch(f"{kind} on {key} claims to be from {claimed!r}")
+        return fields[-1]
