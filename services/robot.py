@@ -18,7 +18,9 @@ from swarm.runtime.exits import ExitCode
 from swarm.wire import codec
 from swarm.wire.bus import Bus, BusConfig, open_bus
 from swarm.wire.keys import Keys
+from swarm.wire.protocol import RESEND_BATCHES
 from swarm.runtime.process import Mailbox, Rejections, setup_logging, stop_on_signals
+from swarm.core.messages import Inbox, Reply
 from swarm.core.programs import make_program
 
 #: How long a robot waits for a medium it lost sight of before it stops, seconds.
@@ -27,8 +29,6 @@ MEDIUM_GRACE_S = 10.0
 SPEC_RETRY_S = 0.05
 #: Fixes kept to publish again after the medium was briefly out of reach.
 RESEND_POSES = 8
-#: Batches the medium may send again after a reconnection (it keeps as many).
-RESEND_BATCHES = 16
 
 
 def wait_for_medium(mailbox: Mailbox, timeout_s: float) -> str | None:
@@ -72,7 +72,6 @@ def run_robot(
     keys = Keys(run)
     mailbox = Mailbox()
     stop_on_signals(mailbox)
-    rejections = Rejections(log)
     bus = open_bus(bus_config, log)
     if bus is None:
         return ExitCode.BUS
@@ -90,103 +89,177 @@ def run_robot(
         if spec is None:
             log.error("the medium has no spec for %r", robot_id)
             return ExitCode.NO_SPEC
-        program = make_program(spec)
-        expected_tick = [0]
-        outbox = Outbox()
-        batch_ends: deque[int] = deque(maxlen=RESEND_BATCHES)  # last ticks of recent batches
-        held: dict[int, tuple] = {}  # batches that arrived ahead of a missing one, by first tick
-        standing: list = [None]  # its last reply sent, whose commitment the medium relies on
-
-        def on_inbox(_key: str, payload: bytes) -> None:
-            # Runs on Zenoh's thread: one tick's work without waking the main thread. A bug in
-            # the program must end the process visibly, not leave the swarm waiting.
-            try:
-                handle_inbox(payload)
-            except Exception:
-                log.exception("the robot program failed")
-                mailbox.post("crash")
-
-        def handle_inbox(payload: bytes) -> None:
-            try:
-                inboxes, answer, resync = codec.decode_inboxes(payload)
-            except codec.CodecError as exc:
-                rejections.reject(exc.reason, str(exc))
-                return
-            if resync:  # dropped and let in again: it carries on from here, what it missed is gone
-                if not within_commitment(inboxes, answer):
-                    return
-                held.clear()
-                expected_tick[0] = inboxes[0].tick
-            if inboxes[-1].tick < expected_tick[0]:
-                if inboxes[-1].tick not in batch_ends:  # else a batch sent again after a reconnection
-                    rejections.reject("stale-tick", f"inbox of tick {inboxes[0].tick} after {expected_tick[0] - 1}")
-                return
-            inboxes = [inbox for inbox in inboxes if inbox.tick >= expected_tick[0]]
-            if inboxes[0].tick > expected_tick[0] > 0:
-                # Ahead of a batch that is still on its way (sent again after a reconnection,
-                # it can arrive after a newer one): hold it until the gap is filled. The medium
-                # keeps at most RESEND_BATCHES unconfirmed: more ahead than that is no batch of its.
-                if len(held) >= RESEND_BATCHES and inboxes[0].tick not in held:
-                    rejections.reject("future-tick", f"inbox of tick {inboxes[0].tick} while {expected_tick[0]} is due")
-                    return
-                held[inboxes[0].tick] = (inboxes, answer)
-                return
-            run_batch_of(inboxes, answer)
-            while expected_tick[0] in held:
-                run_batch_of(*held.pop(expected_tick[0]))
-
-        def within_commitment(inboxes, answer: bool) -> bool:
-            # Ticks it is to run unanswered must lie within its standing commitment: the medium
-            # sends no others, so a batch that claims more is no batch of the medium's.
-            unanswered = inboxes if not answer else inboxes[:-1]
-            promise = standing[0]
-            if unanswered and (promise is None or promise.committed_until < unanswered[-1].tick):
-                committed = "nothing" if promise is None else f"up to tick {promise.committed_until}"
-                rejections.reject("uncommitted-tick", f"batch to run unanswered up to tick {unanswered[-1].tick}; it committed to {committed}")
-                return False
-            return True
-
-        def run_batch_of(inboxes, answer: bool) -> None:
-            if not within_commitment(inboxes, answer):
-                return
-            expected_tick[0] = inboxes[-1].tick + 1
-            batch_ends.append(inboxes[-1].tick)
-            for inbox in inboxes:
-                step = program.step(inbox)
-                if step.pose is not None:
-                    pose = (keys.pose(robot_id), codec.encode_pose(step.pose))
-                    bus.put(*pose)
-                    outbox.poses.append(pose)
-                for event_kind, text in step.events:
-                    log.info("%s: %s", event_kind, text)
-                    bus.put(keys.event(robot_id), codec.encode_event(inbox.tick, event_kind, robot_id, text))
-                if inbox is not inboxes[-1] or not answer:
-                    # A tick it committed to: the medium already acted on its standing reply.
-                    promise = standing[0]
-                    if promise is None or promise.committed_until < inbox.tick or not step.reply.acts_as(promise):
-                        raise RuntimeError(f"the program broke its commitment at tick {inbox.tick}")
-                    continue
-                answer_out = [(keys.tx(burst.channel, robot_id), codec.encode_burst(robot_id, inbox.tick, seq, burst))
-                              for seq, burst in enumerate(step.reply.bursts)]
-                answer_out.append((keys.reply(robot_id), codec.encode_reply(step.reply)))
-                for key, data in answer_out:
-                    bus.put(key, data)
-                outbox.answer = answer_out
-                standing[0] = step.reply
-
-        bus.subscribe(keys.rx(robot_id), on_inbox)
-        bus.subscribe(keys.control, lambda _k, p: mailbox.post("control", p))
-        bus.serve(keys.introspect(robot_id), lambda _k: codec.encode_names("introspect", bus.subscriptions))
-        bus.declare_token(keys.alive("robot", robot_id))
+        robot = Robot(keys, robot_id, make_program(spec), bus, mailbox, log)
+        robot.declare()
         log.info("ready as %s", spec.role)
-        code = serve(log, mailbox, rejections, medium_grace_s, lambda: outbox.resend(bus))
-        counts = dict(rejections.counts)
-        if program.rejected_readings:
-            counts["bad-reading"] = program.rejected_readings
-        if counts:  # never silent: the launcher and the recorder collect these
-            bus.put(keys.event(robot_id), codec.encode_event(expected_tick[0], "rejections", robot_id,
-                                                            f"{sum(counts.values())} inputs rejected", rejections=counts))
+        code = robot.serve(medium_grace_s)
+        robot.report_rejections()
         return code
+
+
+class Robot:
+    """One robot process around its program: inbox batches in, fixes, events and answers out.
+
+    Inbox batches are stepped on Zenoh's thread as they arrive (:meth:`on_inbox`: one tick's
+    work without waking the main thread); everything else (signals, control, the medium's
+    liveliness, a crash of the program) is a mailbox item the main thread's loop
+    (:meth:`serve`) handles, and which decides the exit code.
+    """
+
+    def __init__(self, keys: Keys, robot_id: str, program, bus: Bus, mailbox: Mailbox, log) -> None:
+        self.keys = keys
+        self.id = robot_id
+        self.program = program
+        self.bus = bus
+        self.mailbox = mailbox
+        self.log = log
+        self.rejections = Rejections(log)
+        self.expected_tick = 0  # the first tick of the next batch to run
+        self.outbox = Outbox()
+        self.batch_ends: deque[int] = deque(maxlen=RESEND_BATCHES)  # last ticks of recent batches
+        self.held: dict[int, tuple] = {}  # batches that arrived ahead of a missing one, by first tick
+        self.standing: Reply | None = None  # its last reply sent, whose commitment the medium relies on
+
+    def declare(self) -> None:
+        keys, bus = self.keys, self.bus
+        bus.subscribe(keys.rx(self.id), self.on_inbox)
+        bus.subscribe(keys.control, lambda _k, p: self.mailbox.post("control", p))
+        bus.serve(keys.introspect(self.id), lambda _k: codec.encode_names("introspect", bus.subscriptions))
+        bus.declare_token(keys.alive("robot", self.id))
+
+    # -- inboxes (on Zenoh's thread) ---------------------------------------------------------
+
+    def on_inbox(self, _key: str, payload: bytes) -> None:
+        # A bug in the program must end the process visibly, not leave the swarm waiting.
+        try:
+            self.handle_inbox(payload)
+        except Exception:
+            self.log.exception("the robot program failed")
+            self.mailbox.post("crash")
+
+    def handle_inbox(self, payload: bytes) -> None:
+        """Run a batch of inboxes in tick order: at once when it is the next one, later when
+        it arrived ahead of one still on its way, never when it is stale or no batch of the
+        medium's."""
+        try:
+            inboxes, answer, resync = codec.decode_inboxes(payload)
+        except codec.CodecError as exc:
+            self.rejections.reject(exc.reason, str(exc))
+            return
+        if resync:  # dropped and let in again: it carries on from here, what it missed is gone
+            if not self._within_commitment(inboxes, answer):
+                return
+            self.held.clear()
+            self.expected_tick = inboxes[0].tick
+        if inboxes[-1].tick < self.expected_tick:
+            if inboxes[-1].tick not in self.batch_ends:  # else a batch sent again after a reconnection
+                self.rejections.reject("stale-tick", f"inbox of tick {inboxes[0].tick} after {self.expected_tick - 1}")
+            return
+        inboxes = [inbox for inbox in inboxes if inbox.tick >= self.expected_tick]
+        if inboxes[0].tick > self.expected_tick > 0:
+            # Ahead of a batch that is still on its way (sent again after a reconnection, it
+            # can arrive after a newer one): hold it until the gap is filled. The medium keeps
+            # at most RESEND_BATCHES unconfirmed: more ahead than that is no batch of its.
+            if len(self.held) >= RESEND_BATCHES and inboxes[0].tick not in self.held:
+                self.rejections.reject("future-tick", f"inbox of tick {inboxes[0].tick} while {self.expected_tick} is due")
+                return
+            self.held[inboxes[0].tick] = (inboxes, answer)
+            return
+        self._run_batch(inboxes, answer)
+        while self.expected_tick in self.held:
+            self._run_batch(*self.held.pop(self.expected_tick))
+
+    def _within_commitment(self, inboxes: list[Inbox], answer: bool) -> bool:
+        """Ticks it is to run unanswered must lie within its standing commitment: the medium
+        sends no others, so a batch that claims more is no batch of the medium's."""
+        unanswered = inboxes if not answer else inboxes[:-1]
+        promise = self.standing
+        if unanswered and (promise is None or promise.committed_until < unanswered[-1].tick):
+            committed = "nothing" if promise is None else f"up to tick {promise.committed_until}"
+            self.rejections.reject("uncommitted-tick", f"batch to run unanswered up to tick {unanswered[-1].tick}; it committed to {committed}")
+            return False
+        return True
+
+    def _run_batch(self, inboxes: list[Inbox], answer: bool) -> None:
+        if not self._within_commitment(inboxes, answer):
+            return
+        self.expected_tick = inboxes[-1].tick + 1
+        self.batch_ends.append(inboxes[-1].tick)
+        for inbox in inboxes:
+            step = self.program.step(inbox)
+            self._publish(inbox.tick, step)
+            if inbox is not inboxes[-1] or not answer:
+                # A tick it committed to: the medium already acted on its standing reply.
+                promise = self.standing
+                if promise is None or promise.committed_until < inbox.tick or not step.reply.acts_as(promise):
+                    raise RuntimeError(f"the program broke its commitment at tick {inbox.tick}")
+                continue
+            self._answer(inbox.tick, step.reply)
+
+    def _publish(self, tick: int, step) -> None:
+        """A step's fix (kept to send again) and events."""
+        if step.pose is not None:
+            pose = (self.keys.pose(self.id), codec.encode_pose(step.pose))
+            self.bus.put(*pose)
+            self.outbox.poses.append(pose)
+        for event_kind, text in step.events:
+            self.log.info("%s: %s", event_kind, text)
+            self.bus.put(self.keys.event(self.id), codec.encode_event(tick, event_kind, self.id, text))
+
+    def _answer(self, tick: int, reply: Reply) -> None:
+        """Answer tick ``tick``: its bursts, then the reply that announces them."""
+        answer = [(self.keys.tx(burst.channel, self.id), codec.encode_burst(self.id, tick, seq, burst))
+                  for seq, burst in enumerate(reply.bursts)]
+        answer.append((self.keys.reply(self.id), codec.encode_reply(reply)))
+        for key, data in answer:
+            self.bus.put(key, data)
+        self.outbox.answer = answer
+        self.standing = reply
+
+    # -- the main thread ---------------------------------------------------------------------
+
+    def serve(self, medium_grace_s: float) -> int:
+        """Signals, control, crashes and the medium's liveliness, until it stops; returns the
+        exit code."""
+        medium_lost_at = None
+        while True:
+            item = self.mailbox.take(timeout_s=0.5)
+            if medium_lost_at is not None and time.monotonic() - medium_lost_at > medium_grace_s:
+                self.log.error("the medium has been gone for %.0f s; stopping", medium_grace_s)
+                return ExitCode.MEDIUM_LOST
+            kind = item[0] if item is not None else None
+            if kind == "signal":
+                return ExitCode.OK
+            if kind == "crash":
+                return ExitCode.PROGRAM_FAILED
+            if kind == "control" and self._told_to_stop(item[1]):
+                return ExitCode.OK
+            if kind == "medium":
+                # Its token also goes when only the link to it does: wait for it to come back.
+                if not item[1] and medium_lost_at is None:
+                    self.log.warning("lost sight of the medium; waiting up to %.0f s for it", medium_grace_s)
+                    medium_lost_at = time.monotonic()
+                elif item[1] and medium_lost_at is not None:
+                    self.log.info("the medium is back; sending again what it may have missed")
+                    medium_lost_at = None
+                    self.outbox.resend(self.bus)
+
+    def _told_to_stop(self, payload: bytes) -> bool:
+        try:
+            return codec.decode_control(payload) == "shutdown"
+        except codec.CodecError as exc:
+            self.rejections.reject(exc.reason, str(exc))
+            return False
+
+    def report_rejections(self) -> None:
+        """Publish what it rejected, per kind (never silent: the launcher and the recorder
+        collect these)."""
+        counts = dict(self.rejections.counts)
+        if self.program.rejected_readings:
+            counts["bad-reading"] = self.program.rejected_readings
+        if counts:
+            self.bus.put(self.keys.event(self.id), codec.encode_event(
+                self.expected_tick, "rejections", self.id, f"{sum(counts.values())} inputs rejected", rejections=counts))
 
 
 @dataclass
@@ -201,35 +274,3 @@ class Outbox:
         for key, data in [*self.answer, *self.poses]:
             bus.put(key, data)
 
-
-def serve(log, mailbox: Mailbox, rejections: Rejections, medium_grace_s: float, on_medium_back) -> int:
-    """The robot's main thread: signals, control and the medium's liveliness, until it stops."""
-    medium_lost_at = None
-    while True:
-        item = mailbox.take(timeout_s=0.5)
-        if medium_lost_at is not None and time.monotonic() - medium_lost_at > medium_grace_s:
-            log.error("the medium has been gone for %.0f s; stopping", medium_grace_s)
-            return ExitCode.MEDIUM_LOST
-        if item is None:
-            continue
-        kind = item[0]
-        if kind == "signal":
-            return ExitCode.OK
-        if kind == "crash":
-            return ExitCode.PROGRAM_FAILED
-        if kind == "medium":
-            # Its token also goes when only the link to it does: wait for it to come back.
-            if not item[1] and medium_lost_at is None:
-                log.warning("lost sight of the medium; waiting up to %.0f s for it", medium_grace_s)
-                medium_lost_at = time.monotonic()
-            elif item[1] and medium_lost_at is not None:
-                log.info("the medium is back; sending again what it may have missed")
-                medium_lost_at = None
-                on_medium_back()
-            continue
-        if kind == "control":
-            try:
-                if codec.decode_control(item[1]) == "shutdown":
-                    return ExitCode.OK
-            except codec.CodecError as exc:
-                rejections.reject(exc.reason, str(exc))

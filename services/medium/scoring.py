@@ -53,22 +53,24 @@ class FixScoring:
         else:
             self._unscorable(pose, f"no fix of {pose.robot} is owed at tick {pose.tick} (during tick {now})")
 
-    def replied(self, tick: int, fresh: dict[str, Reply], truth: np.ndarray) -> None:
-        """Tick ``tick``'s fresh replies are in; ``truth`` is every robot's pose at ``tick``
-        (rows in ``ids`` order). Scores the fixes waiting for this tick's truth."""
+    def replied(self, tick: int, fresh: dict[str, Reply], truth: Callable[[], np.ndarray]) -> bool:
+        """Tick ``tick``'s fresh replies are in; ``truth()`` gives every robot's pose at
+        ``tick`` (rows in ``ids`` order), asked for only when a reply counted a new fix.
+        Scores the fixes waiting for this tick's truth; returns whether a new fix was counted."""
         owed = Counter()
         for rid, reply in fresh.items():
             if rid in self.announced and reply.fixes > self.announced[rid]:
                 owed[rid] = reply.fixes - self.announced[rid]
                 self.announced[rid] = reply.fixes
         if owed:
-            rows = dict(zip(self.ids, truth))
+            rows = dict(zip(self.ids, truth()))
             self._truth[tick] = {rid: np.array(rows[rid], dtype=float) for rid in owed}
             self._owed[tick] = owed
         for key, pose in list(self._waiting.items()):
             if pose.tick <= tick:
                 del self._waiting[key]
                 self.fix(pose, tick + 1)  # its tick is over: scored now, or never
+        return bool(owed)
 
     def _score(self, pose: PublishedFix) -> None:
         record = score(pose, self._truth[pose.tick][pose.robot], self.dt_s)

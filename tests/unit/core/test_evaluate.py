@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from swarm.core.estimators import Fix
-from swarm.core.evaluate import FixScorer, LatencyHistogram
+from swarm.core.evaluate import FixRecord, FixScorer, LatencyHistogram, ScoredFixes
 from swarm.core.messages import PublishedFix
 
 IDS = ("A", "r1")
@@ -96,3 +96,24 @@ def test_latencies_outside_the_range_are_clamped_and_an_empty_histogram_says_nan
     histogram.add(float("nan"))  # no latency at all: rejected, counted
     assert histogram.total == 4 and histogram.rejected == 1
     assert histogram.percentile(100) == pytest.approx(LatencyHistogram.HIGH, rel=0.01)
+
+
+def _record(robot: str, index: int, tick: int = 10) -> FixRecord:
+    return FixRecord(robot, tick, index, tick * 0.01, "paper", (0.0, 0.0, 0.0), 0.0, (0.1, 0.0, 0.0), 0.0, 0.1, 0.0, None)
+
+
+def test_scored_fixes_count_each_fix_once_and_tell_when_the_announced_counts_are_in():
+    fixes = ScoredFixes()
+    assert fixes.complete({})
+    assert fixes.add(_record("r1", 0)) and fixes.add(_record("r2", 0))
+    assert not fixes.add(_record("r1", 0))  # the same fix again, after a reconnection
+    assert fixes.scored("r1") == 1 and [r.robot for r in fixes.records] == ["r1", "r2"]
+    assert not fixes.complete({"r1": 2, "r2": 1})
+    assert fixes.add(_record("r1", 1, tick=20))
+    assert fixes.complete({"r1": 2, "r2": 1})
+
+
+def test_scored_fixes_can_keep_only_the_counts():
+    fixes = ScoredFixes(keep_records=False)
+    fixes.add(_record("r1", 0))
+    assert fixes.records == [] and fixes.complete({"r1": 1})

@@ -1,5 +1,7 @@
 """The wire format: golden bytes pin it, round trips keep every bit, bad payloads are rejected."""
 
+import dataclasses
+
 import msgpack
 import numpy as np
 import pytest
@@ -9,6 +11,7 @@ from hypothesis import strategies as st
 from swarm.wire import codec
 from swarm.core.scenario import load_scenario
 from swarm.core.estimators import Fix
+from swarm.core.evaluate import FixRecord
 from swarm.core.messages import Burst, Inbox, PublishedFix, Reply, Source
 from swarm.core.programs import robot_spec
 
@@ -177,7 +180,8 @@ def test_a_fix_that_claims_success_without_a_finite_pose_is_rejected():
 
 DECODERS = [
     codec.decode_inbox, codec.decode_inboxes, codec.decode_reply, codec.decode_burst, codec.decode_pose, codec.decode_truth,
-    codec.decode_spec, codec.decode_status, codec.decode_event, codec.decode_control,
+    codec.decode_spec, codec.decode_status, codec.decode_event, codec.decode_control, codec.decode_fix_record,
+    codec.decode_ack,
 ]
 
 plain = st.recursive(
@@ -205,6 +209,71 @@ def test_no_decoder_raises_anything_but_codec_error_on_arbitrary_bytes(payload):
 @settings(max_examples=300, deadline=None)
 @given(st.sampled_from([GOLDEN_REPLY, GOLDEN_BURST, GOLDEN_INBOX, GOLDEN_POSE]).flatmap(_mutated))
 def test_no_decoder_raises_anything_but_codec_error_on_mutated_fields(data):
+    payload = msgpack.packb(data, use_bin_type=True)
+    for decode in DECODERS:
+        try:
+            decode(payload)
+        except codec.CodecError:
+            pass
+
+
+# A fix the medium scored (kind "fix", on fix/<robot>), an acknowledgement of the end of the
+# run (kind "ack"), and a final status carrying the scored counts.
+GOLDEN_FIX_RECORD = bytes.fromhex(
+    "de0010a17602a16ba3666978a5726f626f74a27231a47469636b1ea5696e64657802a174cb3fd3333333333333a66d"
+    "6574686f64a57061706572a5747275746893cb3ff0000000000000cb4000000000000000cb0000000000000000a97472"
+    "7574685f686467cb3fe0000000000000a365737493cb3ff4000000000000cb4000000000000000cb0000000000000000"
+    "a3686467cb3fd0000000000000a3657272cb3fd0000000000000a76864675f657272cbbfd0000000000000a672656173"
+    "6f6ec0a3636f7694cb3ff0000000000000cb0000000000000000cb0000000000000000cb4000000000000000a5636f76"
+    "5f6e02"
+)
+GOLDEN_ACK = bytes.fromhex("84a17602a16ba361636ba773657276696365a87265636f72646572a673636f72656481a2723104")
+GOLDEN_STATUS = bytes.fromhex(
+    "87a17602a16ba6737461747573a57374617465a866696e6973686564a47469636b07a5666978657381a2723104a664"
+    "657461696ca4646f6e65a673636f72656481a2723104"
+)
+SCORED = FixRecord("r1", 30, 2, 0.3, "paper", (1.0, 2.0, 0.0), 0.5, (1.25, 2.0, 0.0), 0.25, 0.25, -0.25, None,
+                   ((1.0, 0.0), (0.0, 2.0)))
+
+
+def test_fix_record_golden_bytes():
+    assert codec.encode_fix_record(SCORED) == GOLDEN_FIX_RECORD
+    assert codec.decode_fix_record(GOLDEN_FIX_RECORD) == SCORED
+
+
+def test_ack_and_final_status_golden_bytes():
+    assert codec.encode_ack("recorder", {"r1": 4}) == GOLDEN_ACK
+    assert codec.decode_ack(GOLDEN_ACK) == ("recorder", {"r1": 4})
+    assert codec.encode_status("finished", 7, {"r1": 4}, "done", scored={"r1": 4}) == GOLDEN_STATUS
+    assert codec.decode_status(GOLDEN_STATUS)["scored"] == {"r1": 4}
+    # A progress status without the counts (as sent before the medium scored fixes) has none.
+    assert codec.decode_status(codec.encode_status("running", 3, {"r1": 0}))["scored"] == {}
+
+
+def test_a_scored_fix_keeps_every_bit_and_a_failed_one_its_reason():
+    exact = dataclasses.replace(SCORED, error_m=0.1 + 0.2, truth=(1 / 3, -2 / 7, 0.0))
+    assert codec.decode_fix_record(codec.encode_fix_record(exact)) == exact
+    failed = FixRecord("r2", 4, 0, 0.04, "paper", (1.0, 2.0, 0.0), 0.5, None, None, None, None, "frame-lost")
+    assert codec.decode_fix_record(codec.encode_fix_record(failed)) == failed
+
+
+@pytest.mark.parametrize("change", [{"est": None}, {"reason": "x"}, {"cov_n": 0}, {"cov": [1.0]}, {"truth": [1.0]},
+                                    {"tick": "7"}])
+def test_a_scored_fix_that_contradicts_itself_is_refused(change):
+    data = {**msgpack.unpackb(GOLDEN_FIX_RECORD), **change}
+    with pytest.raises(codec.CodecError) as info:
+        codec.decode_fix_record(msgpack.packb(data))
+    assert info.value.reason == "field"
+
+
+def test_an_ack_with_a_negative_count_is_refused():
+    with pytest.raises(codec.CodecError):
+        codec.decode_ack(msgpack.packb({**msgpack.unpackb(GOLDEN_ACK), "scored": {"r1": -1}}))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.sampled_from([GOLDEN_FIX_RECORD, GOLDEN_ACK, GOLDEN_STATUS]).flatmap(_mutated))
+def test_no_decoder_raises_anything_but_codec_error_on_mutated_end_of_run_fields(data):
     payload = msgpack.packb(data, use_bin_type=True)
     for decode in DECODERS:
         try:

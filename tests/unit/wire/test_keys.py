@@ -1,6 +1,6 @@
 import pytest
 
-from swarm.wire.keys import Keys, KeyExprError
+from swarm.wire.keys import Keys, KeyExprError, SenderMismatch
 
 
 def test_every_key_starts_with_the_run_and_parses_back():
@@ -42,3 +42,24 @@ def test_names_that_would_break_key_expressions_are_refused(bad):
         Keys(bad)
     with pytest.raises(KeyExprError):
         Keys("ok").rx(bad)
+
+
+def test_scored_fixes_and_acknowledgements_have_their_own_keys():
+    keys = Keys("run1")
+    assert keys.parse(keys.fix("r1")) == ("fix", "r1")
+    assert keys.parse(keys.ack("recorder")) == ("ack", "recorder")
+    assert keys.fix() == "swarm/run1/fix/*" and keys.fix() != keys.pose()
+
+
+def test_the_sender_a_key_names_must_be_the_one_its_payload_claims():
+    keys = Keys("run1")
+    assert keys.sender(keys.pose("r1"), "r1") == "r1"
+    assert keys.sender(keys.tx(2, "B"), "B") == "B"
+    with pytest.raises(SenderMismatch) as info:
+        keys.sender(keys.pose("r1"), "r2")
+    assert info.value.reason == "mismatch" and "pose on swarm/run1/pose/r1 claims to be from 'r2'" in str(info.value)
+    with pytest.raises(KeyExprError) as info:
+        keys.sender("swarm/run1/pose/r1/x", "r1")
+    assert info.value.reason == "key"
+    with pytest.raises(SenderMismatch):
+        keys.sender(keys.truth, "medium")  # a key that names nobody

@@ -1,0 +1,89 @@
+"""The medium's parts that need no bus: its run state, and scoring each fix once."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+
+from services.medium import RunState
+from services.medium.scoring import FixScoring
+from swarm.core.estimators import Fix
+from swarm.core.messages import PublishedFix, Reply
+from swarm.runtime.process import Rejections
+
+IDS = ["A", "r1", "r2"]
+TRUTH = np.array([[0.0, 0.0, 0.0, 0.0], [1.0, 2.0, 0.0, 0.5], [3.0, 4.0, 0.0, -0.5]])
+
+
+def test_a_run_ends_through_its_final_status_whatever_stops_it():
+    running = RunState.STARTING.on_started()
+    assert running is RunState.RUNNING and running.ticking and not running.run_over
+    assert running.on_final_status() is RunState.SERVING
+    assert RunState.SERVING.on_shutdown() is RunState.LEAVING
+    assert RunState.LEAVING.on_released() is RunState.EXITING
+    # Shutdown during the run cuts it short; its final status still goes out, then it leaves.
+    cut = running.on_shutdown()
+    assert cut is RunState.CUT_SHORT and not cut.ticking and cut.on_final_status() is RunState.LEAVING
+    # A signal: out as soon as the final status is.
+    assert running.on_signal().on_final_status() is RunState.EXITING
+    assert cut.on_signal().on_final_status() is RunState.EXITING
+    assert RunState.SERVING.on_signal() is RunState.EXITING and RunState.LEAVING.on_signal() is RunState.EXITING
+    # Before the run, either stops it at once.
+    assert RunState.STARTING.on_shutdown() is RunState.EXITING and RunState.STARTING.on_signal() is RunState.EXITING
+    assert RunState.SERVING.on_released() is RunState.SERVING  # released only once told to leave
+
+
+@pytest.fixture
+def scoring():
+    published = []
+    rejections = Rejections(logging.getLogger("test"))
+    return FixScoring({"r1", "r2"}, IDS, 0.01, rejections, published.append), published, rejections
+
+
+def fix(robot: str, tick: int, index: int, x: float = 1.5) -> PublishedFix:
+    return PublishedFix(robot, tick, index, Fix("paper", np.array([x, 2.0, 0.0]), 0.5))
+
+
+def test_a_fix_that_comes_before_its_tick_s_replies_is_scored_once_they_are_in(scoring):
+    fixes, published, _ = scoring
+    fixes.fix(fix("r1", 5, 0), now=5)
+    assert published == [] and fixes.outstanding({"r1"}) == 0  # not counted by a reply yet
+    assert fixes.replied(5, {"r1": Reply("r1", 5, fixes=1), "r2": Reply("r2", 5)}, lambda: TRUTH)
+    [record] = published
+    assert (record.robot, record.tick, record.index, record.truth) == ("r1", 5, 0, (1.0, 2.0, 0.0))
+    assert record.error_m == pytest.approx(0.5) and record.sim_time_s == pytest.approx(0.05)
+    assert fixes.scored["r1"] == 1 and fixes.outstanding({"r1", "r2"}) == 0
+
+
+def test_a_fix_that_comes_after_its_tick_and_again_after_a_reconnection_is_scored_once(scoring):
+    fixes, published, _ = scoring
+    asked = []
+    assert not fixes.replied(4, {"r1": Reply("r1", 4)}, lambda: asked.append(4) or TRUTH)
+    assert asked == []  # no fix counted: no truth taken
+    fixes.replied(5, {"r1": Reply("r1", 5, fixes=1), "r2": Reply("r2", 5, fixes=1)}, lambda: TRUTH)
+    assert fixes.outstanding({"r1", "r2"}) == 2
+    fixes.fix(fix("r2", 5, 0, x=3.0), now=6)
+    fixes.fix(fix("r2", 5, 0, x=3.0), now=9)
+    assert [r.robot for r in published] == ["r2"] and fixes.outstanding({"r1", "r2"}) == 1
+    assert fixes.outstanding({"r2"}) == 0  # a lost robot's fixes are not waited for
+
+
+def test_fixes_no_reply_counted_or_of_ticks_to_come_are_rejected_and_not_counted(scoring):
+    fixes, published, rejections = scoring
+    fixes.replied(5, {"r1": Reply("r1", 5, fixes=1)}, lambda: TRUTH)
+    fixes.fix(fix("r1", 3, 999), now=6)  # a tick whose truth nobody kept: never scorable
+    fixes.fix(fix("r1", 8, 1), now=6)
+    fixes.fix(fix("A", 5, 0), now=6)  # a beacon makes no fixes
+    assert published == [] and fixes.outstanding({"r1"}) == 1  # the forged fix settles nothing owed
+    assert rejections.counts == {"unscorable": 1, "future-tick": 1, "unknown-robot": 1}
+    fixes.fix(fix("r1", 5, 0), now=6)
+    assert len(published) == 1 and fixes.outstanding({"r1"}) == 0
+
+
+def test_a_fix_waiting_for_a_tick_that_counted_none_of_its_robot_is_unscorable(scoring):
+    fixes, published, rejections = scoring
+    fixes.fix(fix("r1", 5, 0), now=5)
+    fixes.replied(5, {"r1": Reply("r1", 5)}, lambda: TRUTH)
+    assert published == [] and rejections.counts == {"unscorable": 1}
