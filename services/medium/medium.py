@@ -17,6 +17,7 @@ from swarm.wire.keys import KeyExprError, Keys
 
 from services.medium.answers import Answers
 from services.medium.delivery import Delivery
+from services.medium.handshake import Acknowledgements
 from services.medium.membership import Change, Membership
 from services.medium.pacing import TickClock
 from services.medium.scoring import FixScoring
@@ -52,9 +53,7 @@ class Medium:
         self.roles = [r.role for r in scenario.robots]
         self.done: set[str] = set()
         self.needed: set[str] = set()  # robots whose fresh reply the current tick waits for
-        self.ack_from = set(ack_from)
-        self.acks: dict[str, dict[str, int]] = {}  # consumer -> scored fixes it holds, per robot
-        self.final_scored: dict[str, int] = {}
+        self.acks = Acknowledgements(ack_from)
         self._lock = threading.Lock()  # answers, membership and rejections, shared with callbacks
         #: Hosting the router, the medium outlives the others' shutdown: they need it to leave.
         self.hosts_router = bus.hosts_router
@@ -86,8 +85,8 @@ class Medium:
         self.bus.put(self.keys.event("medium"), codec.encode_event(self.world.tick, kind, robot, text, **extra))
 
     def status(self, state: str, detail: str = "") -> None:
-        scored = {rid: self.scoring.scored[rid] for rid in self.scoring.announced}
-        payload = codec.encode_status(state, self.world.tick, dict(self.scoring.announced), detail, scored)
+        payload = codec.encode_status(state, self.world.tick, dict(self.scoring.announced), detail,
+                                      self.scoring.published())
         self.bus.put(self.keys.status, payload)
 
     def _publish_fix(self, record) -> None:
@@ -132,8 +131,7 @@ class Medium:
     def _on_ack(self, key: str, payload: bytes) -> None:
         service, scored = codec.decode_ack(payload)
         self.keys.sender(key, service)
-        if service in self.ack_from:
-            self.acks[service] = scored
+        self.acks.acknowledged(service, scored)
 
     def _on_liveliness(self, key: str, alive: bool) -> None:
         try:
@@ -287,7 +285,7 @@ class Medium:
 
     def _announce_end(self, state: str, detail: str) -> None:
         """The closing event and the final status, after every fix scored so far."""
-        self.final_scored = {rid: self.scoring.scored[rid] for rid in self.scoring.announced}
+        self.acks.final_status(self.scoring.published())
         self.event(state, "medium", detail, rejections=dict(self.rejections.counts), timing=self.clock.timing())
         self.status(state, detail)
         self.log.info("%s at tick %d: %s", state, self.world.tick, detail)
@@ -296,7 +294,5 @@ class Medium:
     def _released(self) -> bool:
         """After shutdown: every awaited consumer still alive acknowledged the final counts,
         and, hosting the router, nobody else needs it to leave."""
-        waiting = {s for s in self.ack_from & self.members.alive_services
-                   if not all(self.acks.get(s, {}).get(r, 0) >= n for r, n in self.final_scored.items())}
         others = self.members.alive_robots or self.members.alive_services - {"medium", "launcher"}
-        return not waiting and not (self.hosts_router and others)
+        return not self.acks.waiting_for(self.members.alive_services) and not (self.hosts_router and others)

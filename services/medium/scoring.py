@@ -86,6 +86,10 @@ class FixScoring:
         self._settled[pose.robot].add(pose.index)
         self.rejections.reject("unscorable", why)
 
+    def published(self) -> dict[str, int]:
+        """Records published so far, for every agent."""
+        return {rid: self.scored[rid] for rid in self.announced}
+
     def outstanding(self, robots: set[str]) -> int:
         """How many fixes of ``robots`` the replies counted (indices ``0 .. fixes - 1``) that are
         neither scored nor found unscorable yet."""

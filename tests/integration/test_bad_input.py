@@ -35,6 +35,10 @@ def test_bad_input_is_rejected_counted_and_changes_nothing(swarm_launch, bus_to)
         "impersonation": (keys.tx(1, "r2"), codec.encode_burst("r2", 5, 0, Burst(1, (0,), "beacon", "A"))),
         "impersonation ": (keys.tx(2, "r2"), codec.encode_burst("r2", 5, 0, Burst(2, (0,), "chatter", "B", (9.0, 9.0, 0.0)))),
         "field": (keys.tx(1, "r2"), codec.encode_burst("r2", 5, 0, Burst(1, (0,), "jammer"))),
+        # A fix no reply counted, of a tick long past: the medium, which scores fixes, has no
+        # truth kept for it. And an acknowledgement on the launcher's key in the recorder's name.
+        "unscorable": (keys.pose("r1"), codec.encode_pose(PublishedFix("r1", 5, 999, Fix("paper", (50.0, 50.0, 0.0), 0.0)))),
+        "mismatch ": (keys.ack("launcher"), codec.encode_ack("recorder", {"r1": 99})),
     }
     for key, payload in bad_for_medium.values():
         bus.put(key, payload)
@@ -67,8 +71,9 @@ def test_bad_input_is_rejected_counted_and_changes_nothing(swarm_launch, bus_to)
 
     summary = run.summary
     medium = summary["rejections_by_source"]["medium"]
-    for kind in ("malformed", "oversized", "version", "kind", "unknown-robot", "stale-tick", "mismatch", "field"):
+    for kind in ("malformed", "oversized", "version", "kind", "unknown-robot", "stale-tick", "field", "unscorable"):
         assert medium.get(kind, 0) >= 1, (kind, medium)
+    assert medium.get("mismatch", 0) >= 3, medium  # a burst, a fix and an acknowledgement
     assert medium.get("impersonation", 0) >= 2, medium
     robot = summary["rejections_by_source"]["r1"]
     assert robot.get("malformed", 0) >= 2 and robot.get("stale-tick", 0) >= 1 and robot.get("field", 0) >= 1, robot

@@ -4,6 +4,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 
 import numpy as np
 import pytest
@@ -11,7 +12,10 @@ import pytest
 from services.recorder import read_session
 from services.report import PNG_SIZE_PX
 from swarm.core.scenario import load_scenario
-from swarm.core.evaluate import format_table
+from swarm.core.evaluate import ScoredFixes, format_table
+from swarm.core.messages import END_STATES
+from swarm.wire import codec
+from swarm.wire.keys import Keys
 
 pytestmark = pytest.mark.integration
 
@@ -73,3 +77,40 @@ def test_report_of_a_recorded_run_matches_its_summary(swarm_launch, tmp_path):
     # From the very first tick: the recorder listens before the medium starts (it used to
     # subscribe on the first truth and miss the first fix's readings).
     assert min(session.ticks(f"/metrics/rssi/{agents[0]}/ch{channels[0]}")) == 0
+
+
+def test_the_medium_scores_every_fix_once_before_its_final_status_and_as_the_summary_does(swarm_launch, bus_to):
+    # Paced at half real time so that this consumer is listening well before the first fix.
+    run = swarm_launch(overrides=["agent.fixes=3"], realtime=0.5)
+    keys = Keys(run.run_id)
+    scored, statuses, ended = ScoredFixes(), [], threading.Event()
+
+    def on_status(_key: str, payload: bytes) -> None:
+        status = codec.decode_status(payload)
+        # What the medium published before this status is in: the records it counts.
+        statuses.append({**status, "held": dict(scored.counts)})
+        if status["state"] in END_STATES:
+            ended.set()
+
+    bus = bus_to(run.endpoint)
+    bus.subscribe(keys.fix("*"), lambda key, payload: scored.add(codec.decode_fix_record(payload)))
+    bus.subscribe(keys.status, on_status)
+    assert run.wait_finished(timeout_s=120)
+    assert ended.wait(timeout=60)
+    assert run.stop() == 0
+    summary = run.summary
+    final = next(s for s in statuses if s["state"] in END_STATES)
+    assert final["state"] == "finished"
+    assert final["scored"] == {r["robot"]: r["fixes"] for r in summary["per_robot"]}
+    # Every record is one of the summary's fixes, with every field bit for bit. Every fix made
+    # after this consumer began to listen (its first status) is in, and was in before the final
+    # status: the medium scores a fix of tick k after its status of tick k, and every record
+    # before its final status.
+    fixes = {(f["robot"], f["index"]): f for f in summary["fixes"]}
+    received = {(r.robot, r.index): r.to_dict() for r in scored.records}
+    assert all(fixes[k] == record for k, record in received.items())
+    listened_from = statuses[0]["tick"]
+    later = {k for k, f in fixes.items() if f["tick"] >= listened_from}
+    assert later, "the run was over before this test listened"
+    assert later <= set(received)
+    assert final["held"] == dict(scored.counts)  # nothing came after the final status

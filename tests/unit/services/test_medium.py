@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from services.medium import RunState
+from services.medium.handshake import Acknowledgements
 from services.medium.scoring import FixScoring
 from swarm.core.estimators import Fix
 from swarm.core.messages import PublishedFix, Reply
@@ -87,3 +88,17 @@ def test_a_fix_waiting_for_a_tick_that_counted_none_of_its_robot_is_unscorable(s
     fixes.fix(fix("r1", 5, 0), now=5)
     fixes.replied(5, {"r1": Reply("r1", 5)}, lambda: TRUTH)
     assert published == [] and rejections.counts == {"unscorable": 1}
+
+
+def test_the_medium_waits_for_each_live_consumer_to_acknowledge_the_final_counts():
+    acks = Acknowledgements(("launcher", "recorder"))
+    alive = {"medium", "launcher", "recorder"}
+    acks.acknowledged("recorder", {"r1": 2})  # before the final status: not enough yet
+    assert acks.waiting_for(alive) == {"launcher", "recorder"}
+    acks.final_status({"r1": 2, "r2": 1})
+    assert acks.waiting_for(alive) == {"launcher", "recorder"}  # the recorder has no r2 fix
+    acks.acknowledged("recorder", {"r1": 2, "r2": 1})
+    acks.acknowledged("spoofer", {"r1": 2, "r2": 1})  # nobody waits for it
+    assert acks.waiting_for(alive) == {"launcher"}
+    assert acks.waiting_for(alive - {"launcher"}) == set()  # gone: not waited for
+    assert Acknowledgements().waiting_for(alive) == set()
