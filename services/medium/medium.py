@@ -112,23 +112,31 @@ class Medium:
             with self._lock:
                 self._on_liveliness(item[1], item[2])
         elif kind in ("control", "pose", "ack"):
+            key, payload = item[1], item[2]
             try:
-                {"control": self._on_control, "pose": self._on_pose, "ack": self._on_ack}[kind](item[1], item[2])
+                if kind == "control":
+                    self._on_control(payload)
+                elif kind == "pose":
+                    self._on_pose(key, payload)
+                else:
+                    self._on_ack(key, payload)
             except codec.CodecError as exc:
                 self.rejections.reject(exc.reason, f"{kind} on {item[1]}: {exc}")
             except KeyExprError as exc:
                 self.rejections.reject(exc.reason, str(exc))
 
-    def _on_control(self, _key: str, payload: bytes) -> None:
+    def _on_control(self, payload: bytes) -> None:
         if codec.decode_control(payload) == "shutdown":
             self.state = self.state.on_shutdown()
 
     def _on_pose(self, key: str, payload: bytes) -> None:
+        """A fix a robot published: scored against the truth of its tick (once)."""
         pose = codec.decode_pose(payload)
         self.keys.sender(key, pose.robot)
         self.scoring.fix(pose, self.world.tick)
 
     def _on_ack(self, key: str, payload: bytes) -> None:
+        """A consumer's acknowledgement of the end of the run (swarm.wire.protocol)."""
         service, scored = codec.decode_ack(payload)
         self.keys.sender(key, service)
         self.acks.acknowledged(service, scored)

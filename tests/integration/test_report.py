@@ -1,14 +1,17 @@
-"""`swarm report` on a real run's recording: the same table, the same fixes, a figure, a layout."""
+"""The end of a real run: `swarm report` on its recording (the same table, the same fixes, a
+figure, a layout), the fixes the medium scored, and the medium's end-of-run handshake."""
 
 import json
 import os
 import subprocess
 import sys
 import threading
+from contextlib import ExitStack
 
 import numpy as np
 import pytest
 
+from services.launcher import free_port
 from services.recorder import read_session
 from services.report import PNG_SIZE_PX
 from swarm.core.scenario import load_scenario
@@ -114,3 +117,54 @@ def test_the_medium_scores_every_fix_once_before_its_final_status_and_as_the_sum
     assert later, "the run was over before this test listened"
     assert later <= set(received)
     assert final["held"] == dict(scored.counts)  # nothing came after the final status
+
+
+def _start(stack: ExitStack, log, *args: str) -> subprocess.Popen:
+    """A swarm process logging to ``log``, stopped and reaped when ``stack`` closes."""
+    output = stack.enter_context(open(log, "wb"))
+    process = subprocess.Popen([sys.executable, "-m", "swarm.cli", *args], stdout=output, stderr=subprocess.STDOUT)
+
+    def stop() -> None:
+        if process.poll() is None:
+            process.kill()
+        process.wait(timeout=30)
+
+    stack.callback(stop)
+    return process
+
+
+@pytest.mark.parametrize("consumer_leaves", [False, True])
+def test_the_medium_exits_once_its_consumers_acknowledged_the_end_or_are_gone(bus_to, tmp_path, consumer_leaves):
+    # The medium hosts the router; this test is the consumer it waits for ("checker"); a
+    # consumer that never came ("ghost") is not waited for.
+    run, endpoint = "handshake", f"tcp/127.0.0.1:{free_port()}"
+    keys = Keys(run)
+    with ExitStack() as stack:
+        medium = _start(stack, tmp_path / "medium.log", "medium", "--run", run, "--listen", endpoint, "--set", "agent.fixes=1",
+                        "--wait-for", "checker", "--ack-from", "checker,ghost")
+        robots = [_start(stack, tmp_path / f"{r.id}.log", "robot", "--run", run, "--id", r.id, "--connect", endpoint)
+                  for r in load_scenario().robots]
+        consumer = bus_to(endpoint)
+        scored, final, ended = ScoredFixes(), {}, threading.Event()
+
+        def on_status(_key: str, payload: bytes) -> None:
+            status = codec.decode_status(payload)
+            if status["state"] in END_STATES and not ended.is_set():
+                final.update(status)
+                ended.set()
+
+        consumer.subscribe(keys.fix("*"), lambda _k, payload: scored.add(codec.decode_fix_record(payload)))
+        consumer.subscribe(keys.status, on_status)
+        consumer.declare_token(keys.alive("service", "checker"))
+        assert ended.wait(timeout=120), "no final status"
+        assert final["state"] == "finished" and scored.complete(final["scored"]), (final, scored.counts)
+        consumer.put(keys.control, codec.encode_control("shutdown"))
+        for robot in robots:
+            assert robot.wait(timeout=60) == 0
+        # The robots left on shutdown; the medium does not leave before its consumer is done.
+        assert medium.poll() is None
+        if consumer_leaves:
+            consumer.close()  # its token goes with its session
+        else:
+            consumer.put(keys.ack("checker"), codec.encode_ack("checker", dict(scored.counts)))
+        assert medium.wait(timeout=60) == 0, (tmp_path / "medium.log").read_text()[-2000:]
