@@ -7,7 +7,9 @@ class Acknowledgements:
     """The consumers the medium waits for before it exits, and what each acknowledged.
 
     A consumer is released once it acknowledged at least the final status's scored counts,
-    or once it is gone (its liveliness token went: a dead consumer is not waited for).
+    or once it is gone (its liveliness token went: a dead consumer is not waited for). One that
+    acknowledged needs nothing more through the medium: a medium hosting the router does not
+    wait for it to leave either, so a consumer acknowledges only once it has all it needs.
     """
 
     def __init__(self, consumers: tuple[str, ...] = ()) -> None:
@@ -23,12 +25,13 @@ class Acknowledgements:
         if service in self.consumers:
             self._acks[service] = dict(scored)
 
-    def waiting_for(self, alive_services: set[str]) -> set[str]:
-        """The live consumers that have not acknowledged the final counts (all of them before
-        the final status)."""
-        def done(service: str) -> bool:
-            held = self._acks.get(service)
-            return self.final is not None and held is not None and all(
-                held.get(robot, 0) >= n for robot, n in self.final.items())
+    def done(self) -> set[str]:
+        """The consumers that acknowledged the final counts (none before the final status)."""
+        if self.final is None:
+            return set()
+        return {service for service, held in self._acks.items()
+                if all(held.get(robot, 0) >= n for robot, n in self.final.items())}
 
-        return {s for s in self.consumers & alive_services if not done(s)}
+    def waiting_for(self, alive_services: set[str]) -> set[str]:
+        """The live consumers that have not acknowledged the final counts."""
+        return (self.consumers & alive_services) - self.done()

@@ -301,6 +301,7 @@ class Medium:
 
     def _released(self) -> bool:
         """After shutdown: every awaited consumer still alive acknowledged the final counts,
-        and, hosting the router, nobody else needs it to leave."""
-        others = self.members.alive_robots or self.members.alive_services - {"medium", "launcher"}
+        and, hosting the router, nobody else needs it to leave (robots, services that did not
+        acknowledge)."""
+        others = self.members.alive_robots or self.members.alive_services - {"medium", "launcher"} - self.acks.done()
         return not self.acks.waiting_for(self.members.alive_services) and not (self.hosts_router and others)

@@ -23,11 +23,13 @@ join truth and poses themselves:
    published per robot; since everything the medium publishes leaves on one session, in order,
    a consumer holding the final status has (or is about to have) every record it counts.
 3. A consumer that holds the final status and that many records (:class:`ScoredFixes`
-   ``.complete(status["scored"])``) acknowledges on ``ack/<service>`` with the counts it holds.
+   ``.complete(status["scored"])``), and needs nothing more through the medium, acknowledges
+   on ``ack/<service>`` with the counts it holds (``codec.encode_ack``).
 4. The medium is told which consumers to wait for (``--ack-from``). After the launcher's
    shutdown it exits only once every one of them has acknowledged the final counts, or has
    gone (its liveliness token is gone: a consumer that died is not waited for). No timer
-   bounds this: liveliness does.
+   bounds this: liveliness does. (A medium that hosts the router also waits for the robots and
+   for the services that did not acknowledge to leave, as they leave through it.)
 
 :class:`ScoredFixes` is :class:`swarm.core.evaluate.ScoredFixes`.
 """

@@ -99,6 +99,6 @@ def test_the_medium_waits_for_each_live_consumer_to_acknowledge_the_final_counts
     assert acks.waiting_for(alive) == {"launcher", "recorder"}  # the recorder has no r2 fix
     acks.acknowledged("recorder", {"r1": 2, "r2": 1})
     acks.acknowledged("spoofer", {"r1": 2, "r2": 1})  # nobody waits for it
-    assert acks.waiting_for(alive) == {"launcher"}
+    assert acks.waiting_for(alive) == {"launcher"} and acks.done() == {"recorder"}
     assert acks.waiting_for(alive - {"launcher"}) == set()  # gone: not waited for
     assert Acknowledgements().waiting_for(alive) == set()
