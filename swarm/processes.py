@@ -138,6 +138,8 @@ def _medium_options(p: argparse.ArgumentParser) -> None:
     _member_options(p)
     add_scenario_options(p, positional=False)
     p.add_argument("--wait-for", default="", help="comma-separated services to wait for before tick 0")
+    p.add_argument("--ack-from", default="",
+                   help="comma-separated consumers whose acknowledgement of the end of the run to wait for")
     p.add_argument("--listen", default=None, metavar="ENDPOINT",
                    help="host the router in the medium's own session, listening here (instead of --connect)")
     _router_options(p)
@@ -151,7 +153,8 @@ def _run_medium(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.overrides)
     wait_for = tuple(s for s in args.wait_for.split(",") if s)
     config = router_config(args, (args.listen,)) if args.listen else bus_config(args)
-    return run_medium(scenario, args.run, config, wait_for, args.realtime, args.start_timeout)
+    ack_from = tuple(s for s in args.ack_from.split(",") if s)
+    return run_medium(scenario, args.run, config, wait_for, args.realtime, args.start_timeout, ack_from)
 
 
 def _robot_options(p: argparse.ArgumentParser) -> None:
