@@ -11,12 +11,16 @@ all are up. The medium starts ticking once every robot, the recorder and the lau
 their tokens.
 
 Following (:meth:`Launcher.poll`, :meth:`Launcher.wait_finished`): the medium's status and
-events, the truth (each tick of it also plays the faults due, :mod:`services.launcher.faults`)
-and each robot's fixes, scored against that truth (:class:`~services.launcher.summary.FixScoring`);
-processes that die are noted as crashed (:mod:`services.launcher.supervision`).
+events, the truth (each tick of it plays the faults due, :mod:`services.launcher.faults`) and the
+fixes the medium scored (``fix/<robot>``); processes that die are noted as crashed
+(:mod:`services.launcher.supervision`).
 
-Stopping (:meth:`Launcher.stop`): once the medium announces the end the launcher collects the
-last fixes, sends ``shutdown`` and stops everyone in order: robots and medium, then the
+The end of the run is a handshake, not a timeout (:mod:`swarm.wire.protocol`): the medium's
+final status says how many scored fixes it published per robot, after publishing them and its
+closing event on the same session. The launcher waits until it holds all of them and the closing
+event, or until the medium's token is gone, and acknowledges (``ack/launcher``).
+
+Stopping (:meth:`Launcher.stop`): then the launcher sends ``shutdown`` and stops everyone in order: robots and medium, then the
 recorder, which finalizes the .rrd, then the router (or the medium hosting it), escalating to
 SIGTERM and SIGKILL after grace periods; then it puts the recording in place if the recorder
 could not.
@@ -44,9 +48,9 @@ from services.launcher.plan import (
     scenario_args,
     security_mode,
 )
-from services.launcher.summary import FixScoring, Progress, rejection_totals, run_exit_code, run_summary
+from services.launcher.summary import Progress, rejection_totals, run_exit_code, run_summary
 from services.launcher.supervision import Child, Supervisor, free_port, wait_listening
-from swarm.core.evaluate import FixRecord
+from swarm.core.evaluate import FixRecord, ScoredFixes
 from swarm.core.messages import END_STATES
 from swarm.core.scenario import Scenario, load_scenario
 from swarm.runtime.outputs import partial_path
@@ -57,7 +61,6 @@ from swarm.wire.bus import Bus, BusConfig
 from swarm.wire.keys import KeyExprError, Keys
 
 #: Wait at most this long after the end for fixes the medium counted to reach the launcher.
-DRAIN_TIMEOUT_S = 3.0
 
 
 class Launcher:
@@ -106,7 +109,8 @@ class Launcher:
         self.faults = FaultInjector(self.scenario.faults, self.supervisor, self.hosts)
         self.bus: Bus | None = None
         self.mailbox = Mailbox()
-        self.scorer = FixScoring(self.scenario.dt_s)
+        #: The scored fixes the medium published, once each.
+        self.scorer = ScoredFixes()
         #: Input the launcher itself refused (a run's processes publish to it; so may a hostile one).
         self.rejections = Rejections(logging.getLogger("swarm.launcher"))
         self.progress = Progress()
@@ -193,7 +197,7 @@ class Launcher:
         self.bus = Bus(self.service_bus_config(timeout_s))
         post = self.mailbox.post
         self.bus.subscribe(self.keys.truth, lambda k, p: post("truth", k, p))
-        self.bus.subscribe(self.keys.pose("*"), lambda k, p: post("pose", k, p))
+        self.bus.subscribe(self.keys.fix("*"), lambda k, p: post("fix", k, p))
         self.bus.subscribe(self.keys.status, lambda k, p: post("status", k, p))
         self.bus.subscribe(self.keys.event("*"), lambda k, p: post("event", k, p))
         self.bus.watch_liveliness(self.keys.alive("*", "*"), lambda k, alive: post("alive", k, alive))
@@ -226,15 +230,12 @@ class Launcher:
         kind, key = item[0], item[1]
         try:
             if kind == "truth":
-                tick, ids, _roles, poses = codec.decode_truth(item[2])
-                self.scorer.add_truth(tick, ids, poses)
+                tick = codec.decode_truth(item[2])[0]
                 self.progress.events += self.faults.at_tick(tick)
-            elif kind == "pose":
-                pose = codec.decode_pose(item[2])
-                if self.keys.parse(key)[1] != pose.robot:  # a robot publishes only its own fixes
-                    self.rejections.reject("mismatch", f"pose on {key} claims to be from {pose.robot!r}")
-                    return
-                self.scorer.add_pose(pose)
+            elif kind == "fix":
+                record = codec.decode_fix_record(item[2])
+                self.keys.sender(key, record.robot)  # the record of robot r travels on fix/r
+                self.scorer.add(record)
             elif kind == "status":
                 self.progress.update(codec.decode_status(item[2]))
             elif kind == "event":
@@ -250,7 +251,7 @@ class Launcher:
         except codec.CodecError as exc:
             self.rejections.reject(exc.reason, f"{kind} on {key}: {exc}")
         except KeyExprError as exc:
-            self.rejections.reject("key", str(exc))
+            self.rejections.reject(exc.reason, str(exc))
         except Exception as exc:  # well formed yet impossible (say a fix of a tick never simulated)
             self.rejections.reject("field", f"{kind} on {key}: {type(exc).__name__}: {exc}")
 
@@ -281,15 +282,19 @@ class Launcher:
             self.poll(0.25)
             if on_progress:
                 on_progress(self)
-        self._wait_for_last_fixes()
+        self._acknowledge_the_end()
         return True
 
-    def _wait_for_last_fixes(self) -> None:
-        """The last fixes and the medium's closing event (timing, rejection counts) travel on other
-        keys than its final status, from other sessions, and may arrive just after it."""
-        drain_until = time.monotonic() + DRAIN_TIMEOUT_S
-        while time.monotonic() < drain_until and not (self.progress.timing and self.scorer.has_all(self.progress.fixes)):
+    def _acknowledge_the_end(self) -> None:
+        """Take every scored fix and the closing event the final status announces, then say so
+        (``ack/launcher``). The medium published them before its final status, on one session:
+        they are in, or about to be, while it lives; it waits for this acknowledgement before
+        it exits, so only its death (its token gone) ends the wait early."""
+        while not (self.progress.timing and self.scorer.complete(self.progress.scored)):
+            if "service/medium" not in self.alive or self.infrastructure_failure():
+                return
             self.poll(0.1)
+        self.bus.put(self.keys.ack("launcher"), codec.encode_ack("launcher", dict(self.scorer.counts)))
 
     def signal(self, name: str, signum: int) -> None:
         """Send ``signum`` to process ``name`` (a robot id, ``medium``, ``recorder``, ``router``)."""

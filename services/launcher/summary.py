@@ -1,9 +1,9 @@
 """What the launcher learns of a run as it goes, and the summary it writes (``--summary PATH``).
 
-:class:`Progress` follows the medium's status (state, tick, fixes counted per robot, why it
-ended) and the run's events. :class:`FixScoring` is the launcher's one place that scores fixes:
-each fix a robot publishes, against the truth the medium publishes. :func:`run_summary` is the
-summary's JSON, :func:`run_exit_code` the launcher's exit code.
+:class:`Progress` follows the medium's status (state, tick, fixes counted per robot, the scored
+fixes it published, why it ended) and the run's events. The fixes themselves come scored, once,
+from the medium (which owns truth), into a :class:`~swarm.core.evaluate.ScoredFixes`.
+:func:`run_summary` is the summary's JSON, :func:`run_exit_code` the launcher's exit code.
 
 The summary's keys: ``scenario``, ``source``, ``overrides``, ``seed``, ``run_id``; ``state``
 (``finished``, ``incomplete``, ``aborted``, ...) and ``detail``; ``ticks`` run, ``sim_time_s``,
@@ -22,16 +22,9 @@ import platform
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
-from typing import TYPE_CHECKING
-
-from swarm.core.evaluate import FixRecord, FixScorer, per_robot_table
-from swarm.core.messages import PublishedFix
+from swarm.core.evaluate import FixRecord, per_robot_table
 from swarm.core.scenario import Scenario
 from swarm.runtime.exits import ExitCode
-
-if TYPE_CHECKING:
-    import numpy as np
-
 
 @dataclass
 class Progress:
@@ -40,6 +33,7 @@ class Progress:
     state: str = "starting"
     tick: int = 0
     fixes: dict[str, int] = field(default_factory=dict)  # fixes the medium counted, per robot
+    scored: dict[str, int] = field(default_factory=dict)  # scored fixes it published (final at the end)
     detail: str = ""
     events: list[dict] = field(default_factory=list)
     rejections: dict[str, dict[str, int]] = field(default_factory=dict)  # per source, per kind
@@ -48,7 +42,7 @@ class Progress:
     def update(self, status: dict) -> None:
         """Take the medium's latest status."""
         self.state, self.tick = status["state"], status["tick"]
-        self.fixes, self.detail = status["fixes"], status["detail"]
+        self.fixes, self.detail, self.scored = status["fixes"], status["detail"], status["scored"]
 
     def add_event(self, source: str, event: dict) -> None:
         """Take an event from ``source`` (a robot, or the medium): its rejection counts replace
@@ -58,33 +52,6 @@ class Progress:
             self.rejections[source] = dict(event["rejections"])
         if event.get("timing") and source == "medium":
             self.timing = dict(event["timing"])
-
-
-class FixScoring:
-    """The fixes of the run, scored as they arrive: each published fix against the truth of its
-    tick, both as heard on the bus."""
-
-    def __init__(self, dt_s: float) -> None:
-        self._scorer = FixScorer(dt_s)
-
-    def add_truth(self, tick: int, ids: tuple[str, ...], poses: np.ndarray) -> None:
-        self._scorer.add_truth(tick, ids, poses)
-
-    def add_pose(self, pose: PublishedFix) -> None:
-        self._scorer.add_pose(pose)
-
-    def scored(self, robot: str) -> int:
-        """How many of ``robot``'s fixes are scored."""
-        return self._scorer.scored(robot)
-
-    def has_all(self, counted: dict[str, int]) -> bool:
-        """Whether every fix the medium ``counted`` (per robot) is scored here."""
-        return all(self._scorer.scored(r) >= n for r, n in counted.items())
-
-    @property
-    def records(self) -> list[FixRecord]:
-        """Scored fixes so far, in arrival order."""
-        return self._scorer.records
 
 
 def run_exit_code(state: str, crashed: list[dict]) -> ExitCode:

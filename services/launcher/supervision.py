@@ -175,8 +175,11 @@ class Supervisor:
         """Stop robots and the medium (unless it hosts the router), then the recorder, which
         finalizes the recording; ``cut_off``: the shutdown message may reach nobody, so the
         recorder is told by SIGTERM at once instead of after its (long) grace."""
-        workers = [c for c in self.children.values() if c.kind in ("robot", "medium") and c.kind != router_kind]
-        self.stop_group(workers, grace=EXIT_GRACE_S)
+        self.stop_group([c for c in self.children.values() if c.kind == "robot"], grace=EXIT_GRACE_S)
+        # The medium leaves once its consumers acknowledged the end of the run or are gone (its
+        # exit is bounded by their liveliness, swarm.wire.protocol): it gets the recorder's grace.
+        self.stop_group([c for c in self.children.values() if c.kind == "medium" and router_kind != "medium"],
+                        grace=RECORDER_GRACE_S)
         self.stop_group([c for c in self.children.values() if c.kind == "recorder"], terminate=cut_off,
                         grace=RECORDER_GRACE_S)
 

@@ -268,10 +268,10 @@ class Medium:
                 self.done.add(rid)
         with self._lock:
             self.delivery.end_commitments()
-        fixed = self.scoring.replied(tick, fresh, self.world.truth)
-        # Truth every TRUTH_EVERY ticks, for the recorder's trails, and at every tick a fix was
-        # made, for the consumers that still join fixes with truth themselves.
-        if fixed or tick % TRUTH_EVERY == 0 or self._finishing(tick):
+        self.scoring.replied(tick, fresh, self.world.truth)
+        # Truth every TRUTH_EVERY ticks (the recorder's trails, the launcher's fault schedule) and
+        # at the last: fixes are scored here, so no consumer needs the truth of a fix's tick.
+        if tick % TRUTH_EVERY == 0 or self._finishing(tick):
             self.delivery.truth(codec.encode_truth(tick, self.world.ids, self.roles, self.world.truth()))
         with self._lock:
             self.answers.by_tick.pop(tick, None)

@@ -50,7 +50,7 @@ All positions are in the beacons' global frame (A at the origin, B on +x).
 
 from services.recorder.drawing import robot_colours
 from services.recorder.finalize import FINALIZE_TIMEOUT_S, finalize_recording, rerun_executable
-from services.recorder.process import DRAIN_TIMEOUT_S, RSSI_UNITS, run_recorder
+from services.recorder.process import RSSI_UNITS, run_recorder
 from services.recorder.rrd import (
     APP_ID,
     FIX_FIELDS,
@@ -63,7 +63,7 @@ from services.recorder.rrd import (
 )
 
 __all__ = [
-    "APP_ID", "DRAIN_TIMEOUT_S", "FINALIZE_TIMEOUT_S", "FIX_FIELDS", "RSSI_UNITS", "Recorder", "Session",
+    "APP_ID", "FINALIZE_TIMEOUT_S", "FIX_FIELDS", "RSSI_UNITS", "Recorder", "Session",
     "blueprint", "finalize_recording", "fix_values", "open_recording", "read_session", "rerun_executable",
     "robot_colours", "run_recorder",
 ]

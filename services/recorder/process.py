@@ -4,6 +4,12 @@
 takes messages until the run is over (:meth:`Inputs.take_until_done`, then the robots' last
 words), logs the rejections, and finalizes the file (:func:`finish_file`). Every message goes
 through :meth:`Inputs.record`, where the key and sender checks are.
+
+The fixes come scored, once, from the medium (``fix/<robot>``). The end of the run is a
+handshake (:mod:`swarm.wire.protocol`): once the medium's final status is in and every scored fix
+it announces is logged, the recorder acknowledges (``ack/recorder``); the medium waits for that
+before it leaves. Told to stop, the recorder goes on taking messages until it has acknowledged or
+the medium is gone (then nothing more will come): no timer decides what is recorded.
 """
 
 from __future__ import annotations
@@ -26,9 +32,6 @@ VIEWER_GRACE_S = 1.0
 WATCHDOG_MARGIN_S = 1.0
 #: After the robots have left, messages are still taken for this long, seconds (see take_last_words).
 LAST_WORDS_S = 0.25
-#: On shutdown, wait at most this long for fixes the medium counted but that have not arrived
-#: (the launcher's grace for the recorder is longer).
-DRAIN_TIMEOUT_S = 2.0
 #: The radio model's reading unit -> how the RSSI plot shows it (see Recorder.rssi_unit).
 RSSI_UNITS = {"webots": "dB", "log-distance": "dBm"}
 
@@ -44,13 +47,15 @@ class Inputs:
         self.rejections = rejections
         self.listening_to_rx: str | None = None
         self.robots_alive: set[str] = set()
+        self.medium_alive = False
+        self.acknowledged = False
         #: When a signal came (it arms the watchdog: the finalize must end before it fires).
         self.signalled_at: float | None = None
 
     def subscribe(self, rssi_robot: str | None) -> None:
         keys, bus, post = self.keys, self.bus, self.mailbox.post
         bus.subscribe(keys.truth, lambda k, p: post("truth", p, k))
-        bus.subscribe(keys.pose("*"), lambda k, p: post("pose", p, k))
+        bus.subscribe(keys.fix("*"), lambda k, p: post("fix", p, k))
         bus.subscribe(keys.event("*"), lambda k, p: post("event", p, k))
         bus.subscribe(keys.status, lambda k, p: post("status", p, k))
         bus.subscribe(keys.control, lambda _k, p: post("control", p))
@@ -59,6 +64,7 @@ class Inputs:
         bus.serve(keys.introspect("recorder"), lambda _k: codec.encode_names("introspect", bus.subscriptions))
         bus.declare_token(keys.alive("service", "recorder"))
         bus.watch_liveliness(keys.alive("robot", "*"), lambda k, up: post("alive", up, k))
+        bus.watch_liveliness(keys.alive("service", "medium"), lambda k, up: post("medium-alive", up, k))
 
     def listen_to_rx(self, robot: str) -> None:
         """Subscribe to ``robot``'s inbox (only the RSSI robot's is ever decoded)."""
@@ -75,12 +81,10 @@ class Inputs:
                 recorder.truth(*codec.decode_truth(payload))
                 if recorder.rssi_robot and not self.listening_to_rx:
                     self.listen_to_rx(recorder.rssi_robot)  # chosen with the first truth
-            elif kind == "pose":
-                pose = codec.decode_pose(payload)
-                if keys.parse(key)[1] != pose.robot:  # a robot publishes only its own fixes
-                    rejections.reject("mismatch", f"pose on {key} claims to be from {pose.robot!r}")
-                    return
-                recorder.pose(pose)
+            elif kind == "fix":
+                record = codec.decode_fix_record(payload)
+                keys.sender(key, record.robot)  # the record of robot r travels on fix/r
+                recorder.scored_fix(record)
             elif kind == "event":
                 event = codec.decode_event(payload)
                 source = keys.parse(key)[1]
@@ -96,31 +100,42 @@ class Inputs:
         except codec.CodecError as exc:
             rejections.reject(exc.reason, f"{kind} on {key}: {exc}")
         except KeyExprError as exc:
-            rejections.reject("key", str(exc))
+            rejections.reject(exc.reason, str(exc))
         except Exception as exc:  # well formed yet impossible to log
             rejections.reject("field", f"{kind} on {key}: {type(exc).__name__}: {exc}")
 
     def take_until_done(self) -> None:
-        """Take and log messages until told to stop; then wait (bounded) for the fixes in flight
-        and for the robots to leave: their last words (rejection counts) come just before."""
-        recorder = self.recorder
-        stop_at = None
-        while stop_at is None or (time.monotonic() < stop_at and not (recorder.complete() and not self.robots_alive)):
+        """Take and log messages until told to stop (the launcher's shutdown, or a signal) and
+        then until nothing more is to come: the end acknowledged, or the medium gone; and the
+        robots gone, whose last words (rejection counts) come just before their tokens go."""
+        stopping = False
+        while not (stopping and self._nothing_more_to_come()):
             item = self.mailbox.take(0.2)
             if item is None:
                 continue
             if item[0] == "alive":
                 (self.robots_alive.add if item[1] else self.robots_alive.discard)(item[2])
+            elif item[0] == "medium-alive":
+                self.medium_alive = item[1]
             elif item[0] == "signal":
                 self.signalled_at = self.signalled_at or time.monotonic()
-                # After a finished run, wait briefly for fixes still in flight; else stop now.
-                stop_at = stop_at or time.monotonic() + (DRAIN_TIMEOUT_S if recorder.finished else 0.0)
+                stopping = True
             elif item[0] == "control":
-                # The launcher's shutdown and the medium's final status come from different
-                # sessions and may arrive in either order: wait (bounded) for both.
-                stop_at = stop_at or time.monotonic() + DRAIN_TIMEOUT_S
+                stopping = True
             else:
                 self.record(item)
+                self._acknowledge_once_complete()
+
+    def _nothing_more_to_come(self) -> bool:
+        if self.signalled_at is not None and not self.recorder.finished:
+            return True  # a signal before the run ended: the watchdog is armed, stop now
+        return (self.acknowledged or not self.medium_alive) and not self.robots_alive
+
+    def _acknowledge_once_complete(self) -> None:
+        """Say, once, that the final status and every scored fix it announces are logged."""
+        if not self.acknowledged and self.recorder.complete():
+            self.acknowledged = True
+            self.bus.put(self.keys.ack("recorder"), codec.encode_ack("recorder", dict(self.recorder.scored.counts)))
 
     def take_last_words(self) -> None:
         """A token's end is a declaration, which Zenoh sends ahead of data: a robot's last words
@@ -197,7 +212,7 @@ def run_recorder(run: str, bus_config: BusConfig, output: str, dt_s: float, view
             inputs.report_rejections()
     finally:
         finish_file(recorder, rec, target, output, inputs.signalled_at, log)
-    log.info("wrote %s (%d fixes)", output, sum(recorder.scorer.counts.values()))
+    log.info("wrote %s (%d fixes)", output, sum(recorder.scored.counts.values()))
     if viewer_urls:
         arm_watchdog(VIEWER_GRACE_S, code=ExitCode.OK)  # the file is final: leave even if a viewer lingers
     return ExitCode.OK

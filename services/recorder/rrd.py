@@ -31,7 +31,7 @@ from services.recorder.drawing import (
     to_db,
     view_bounds,
 )
-from swarm.core.evaluate import FixRecord, FixScorer
+from swarm.core.evaluate import FixRecord, ScoredFixes
 from swarm.core.messages import END_STATES, RADIO_OFF, Inbox
 
 APP_ID = "rssi-swarm"
@@ -237,10 +237,11 @@ class Recorder:
         #: ``"dB"``: readings are linear power, plotted as 10 log10; ``"dBm"``: plotted as they are.
         self.rssi_unit = rssi_unit
         self.dt_s = dt_s
-        self.scorer = FixScorer(dt_s, keep_records=False)  # each fix is logged once, then counted
+        self.scored = ScoredFixes(keep_records=False)  # the medium's scored fixes: each logged once
         self.trails: dict[str, list[list[float]]] = {}
         self.beacons: dict[str, np.ndarray] = {}
-        self.expected: dict[str, int] = {}
+        #: Scored fixes the medium's final status says it published, per robot.
+        self.announced: dict[str, int] = {}
         self.finished = False
         self.blueprint_sent = False
         self._fixes_done: dict[str, int] = {}
@@ -269,8 +270,7 @@ class Recorder:
             self.rec.send_blueprint(layout, make_active=True, make_default=True)
 
     def truth(self, tick: int, ids, roles, poses: np.ndarray) -> None:
-        if tick <= self._last_truth:  # sent again after a reconnection: only the scorer needs it
-            self._score_truth(tick, ids, poses)
+        if tick <= self._last_truth:  # sent again after a reconnection: already logged
             return
         self._last_truth = tick
         agents = [rid for rid, role in zip(ids, roles) if not role.startswith("beacon")]
@@ -291,7 +291,6 @@ class Recorder:
         self.send_blueprint(agents, [p for p, role in zip(poses, roles) if not role.startswith("beacon")])
         if time.monotonic() - self._truth_sent_at >= CHUNK_S:
             self.flush_truth()
-        self._score_truth(tick, ids, poses)
 
     def _beacon(self, rid: str, role: str, pose: np.ndarray) -> None:
         """Log a beacon's position when it is new or has moved."""
@@ -301,13 +300,9 @@ class Recorder:
         self.rec.log(f"/world/beacons/{rid}", rr.Points3D([pose[:3]], labels=[f"{rid} ({role})"]),
                      rr.AnyValues(position=np.asarray(pose[:3], dtype=np.float64), role=role))
 
-    # The scoring: truth and published fixes go to the FixScorer, which hands back scored fixes.
-    def _score_truth(self, tick: int, ids, poses: np.ndarray) -> None:
-        for record in self.scorer.add_truth(tick, ids, poses):
-            self.fix(record)
-
-    def pose(self, report) -> None:
-        for record in self.scorer.add_pose(report):
+    def scored_fix(self, record: FixRecord) -> None:
+        """Log a fix the medium scored, once (a record sent again after a reconnection is not)."""
+        if self.scored.add(record):
             self.fix(record)
 
     def flush_truth(self) -> None:
@@ -401,11 +396,11 @@ class Recorder:
     def status(self, status: dict) -> None:
         if status["state"] in END_STATES:
             self.finished = True
-            self.expected = status["fixes"]
+            self.announced = status["scored"]
 
     def complete(self) -> bool:
-        """True when every fix the medium counted has been logged."""
-        return self.finished and all(self.scorer.scored(r) >= n for r, n in self.expected.items())
+        """True once the final status is in and every scored fix it announces has been logged."""
+        return self.finished and self.scored.complete(self.announced)
 
 
 def heading_vectors(headings: np.ndarray) -> np.ndarray:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections import Counter, deque
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
@@ -103,77 +103,6 @@ def format_table(rows: list[dict]) -> str:
         worst = "-" if row["max_error_m"] is None else f"{row['max_error_m']:.3f}"
         lines.append(f"{row['robot']:<10} {row['fixes']:>5} {row['failed']:>6} {mean:>10} {worst:>9}")
     return "\n".join(lines)
-
-
-class FixScorer:
-    """Pairs fixes that arrive over the bus with the truth of their tick.
-
-    Truth and poses come from different processes, so either may arrive first: poses wait
-    until the truth of their tick is in. Truth is kept for the last ``history`` ticks.
-    """
-
-    def __init__(self, dt_s: float, history: int = 5_000, keep_records: bool = True) -> None:
-        self.dt_s = dt_s
-        self.history = history
-        #: Whether :attr:`records` keeps every scored fix (the launcher's summary lists them) or
-        #: stays empty (the recorder only logs each fix once and counts them).
-        self.keep_records = keep_records
-        self.counts: Counter[str] = Counter()
-        self._truth: dict[int, dict[str, np.ndarray]] = {}
-        self._ticks: deque[int] = deque()  # the ticks in _truth, oldest first
-        self._pending: list[PublishedFix] = []
-        # (robot, fix index) of the fixes seen in the last ``history`` ticks, to score a fix sent
-        # again (after a reconnection) once; in arrival order, so it can be pruned with the truth.
-        self._known: set[tuple[str, int]] = set()
-        self._known_order: deque[tuple[int, tuple[str, int]]] = deque()
-        self.records: list[FixRecord] = []
-        self.unscorable = 0
-
-    def add_truth(self, tick: int, ids: tuple[str, ...], poses: np.ndarray) -> list[FixRecord]:
-        """Store a tick's truth; returns the fixes that can now be scored."""
-        self._truth[tick] = dict(zip(ids, np.asarray(poses, dtype=float)))
-        self._ticks.append(tick)
-        while self._ticks and self._ticks[0] <= tick - self.history:
-            self._truth.pop(self._ticks.popleft(), None)
-        while self._known_order and self._known_order[0][0] <= tick - self.history:
-            self._known.discard(self._known_order.popleft()[1])
-        waiting, self._pending = self._pending, []
-        expired = [p for p in waiting if p.tick <= tick - self.history]  # their truth is gone for good
-        self.unscorable += len(expired)
-        return [r for p in waiting if p.tick > tick - self.history for r in self._score_or_wait(p)]
-
-    def add_pose(self, pose: PublishedFix) -> list[FixRecord]:
-        """Score a fix now if its truth is in, else keep it until it is; a fix sent again
-        (after a reconnection) is scored once."""
-        key = (pose.robot, pose.index)
-        if key in self._known:
-            return []
-        self._known.add(key)
-        self._known_order.append((pose.tick, key))
-        return self._score_or_wait(pose)
-
-    def _score_or_wait(self, pose: PublishedFix) -> list[FixRecord]:
-        truth = self._truth.get(pose.tick)
-        if truth is None:
-            if self._ticks and pose.tick > self._ticks[-1] + self.history:
-                # No run's truth lags its fixes by ``history`` ticks: a tick never to be
-                # simulated, and waiting for it would keep the fix (and cost every truth) forever.
-                self.unscorable += 1
-                return []
-            self._pending.append(pose)
-            return []
-        if pose.robot not in truth:
-            self.unscorable += 1
-            return []
-        record = score(pose, truth[pose.robot], self.dt_s)
-        self.counts[record.robot] += 1
-        if self.keep_records:
-            self.records.append(record)
-        return [record]
-
-    def scored(self, robot: str) -> int:
-        """How many fixes of ``robot`` have been scored."""
-        return self.counts[robot]
 
 
 class ScoredFixes:

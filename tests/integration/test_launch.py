@@ -49,8 +49,8 @@ def test_default_run_records_everything_and_matches_the_batch_simulator(swarm_la
     for agent in agents:
         mine = [f for f in summary["fixes"] if f["robot"] == agent]
         assert session.rows(f"/world/robots/{agent}/estimate") == len(mine)
-        # Truth every 10 ticks, at every fix and at the last tick (services/medium.py TRUTH_EVERY).
-        truth_ticks = set(range(0, summary["ticks"], 10)) | {f["tick"] for f in summary["fixes"]} | {summary["ticks"] - 1}
+        # Truth every 10 ticks and at the last tick (services.medium TRUTH_EVERY): fixes come scored.
+        truth_ticks = set(range(0, summary["ticks"], 10)) | {summary["ticks"] - 1}
         assert session.ticks(f"/world/robots/{agent}/truth") == sorted(truth_ticks)
         errors = session.column(f"/metrics/error/{agent}", "Scalars:scalars")
         assert np.allclose(np.ravel(errors), [f["error_m"] for f in mine], rtol=0, atol=1e-12)
@@ -127,7 +127,7 @@ def test_a_robot_process_subscribes_to_nothing_that_carries_truth(swarm_launch, 
         assert keys.rx(robot) in subscriptions
         for key in subscriptions:
             key = key.removeprefix("liveliness:")
-            for forbidden in (keys.truth, keys.rx("*"), keys.pose("*"), keys.tx("*", "*"), keys.reply("*")):
+            for forbidden in (keys.truth, keys.fix("*"), keys.rx("*"), keys.pose("*"), keys.tx("*", "*"), keys.reply("*")):
                 if forbidden == keys.rx("*") and key == keys.rx(robot):
                     continue
                 assert not intersects(key, forbidden), (robot, key, forbidden)

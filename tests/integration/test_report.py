@@ -96,7 +96,7 @@ def test_the_medium_scores_every_fix_once_before_its_final_status_and_as_the_sum
         if status["state"] in END_STATES:
             ended.set()
 
-    bus = bus_to(run.endpoint)
+    bus = bus_to(run)
     bus.subscribe(keys.fix("*"), lambda key, payload: scored.add(codec.decode_fix_record(payload)))
     bus.subscribe(keys.status, on_status)
     assert run.wait_finished(timeout_s=120)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from swarm.core.estimators import Fix
-from swarm.core.evaluate import FixRecord, FixScorer, LatencyHistogram, ScoredFixes
+from swarm.core.evaluate import FixRecord, LatencyHistogram, ScoredFixes
 from swarm.core.messages import PublishedFix
 
 IDS = ("A", "r1")
@@ -13,62 +13,6 @@ POSES = np.array([[0.0, 0.0, 0.0, 0.0], [1.0, 2.0, 0.0, 0.5]])
 
 def pose(tick: int, index: int, x: float = 1.5) -> PublishedFix:
     return PublishedFix("r1", tick, index, Fix("ml", np.array([x, 2.0, 0.0]), 0.5))
-
-
-@pytest.mark.parametrize("truth_first", [True, False])
-def test_a_fix_is_scored_once_its_truth_is_in_whichever_comes_first(truth_first):
-    scorer = FixScorer(dt_s=0.01)
-    if truth_first:
-        assert scorer.add_truth(40, IDS, POSES) == []
-        records = scorer.add_pose(pose(40, 0))
-    else:
-        assert scorer.add_pose(pose(40, 0)) == []
-        records = scorer.add_truth(40, IDS, POSES)
-    assert [(r.robot, r.tick, r.error_m, r.sim_time_s) for r in records] == [("r1", 40, 0.5, 0.4)]
-    assert scorer.scored("r1") == 1 and scorer.scored("A") == 0
-
-
-def test_a_fix_sent_again_is_scored_once():
-    scorer = FixScorer(dt_s=0.01)
-    scorer.add_truth(40, IDS, POSES)
-    assert len(scorer.add_pose(pose(40, 0))) == 1
-    assert scorer.add_pose(pose(40, 0)) == []  # resent after a reconnection
-    assert scorer.scored("r1") == 1 and len(scorer.records) == 1
-
-
-def test_truth_is_kept_for_a_bounded_number_of_ticks():
-    scorer = FixScorer(dt_s=0.01, history=100)
-    for tick in range(0, 1000, 10):
-        scorer.add_truth(tick, IDS, POSES)
-    assert scorer.add_pose(pose(500, 0)) == []  # its truth is long gone: it waits...
-    assert len(scorer.add_pose(pose(950, 1))) == 1
-    scorer.add_truth(1000, IDS, POSES)
-    assert scorer.unscorable == 1 and scorer.scored("r1") == 1  # ...until it is counted unscorable
-
-
-def test_a_fix_of_a_tick_far_beyond_the_truth_is_unscorable_at_once():
-    scorer = FixScorer(dt_s=0.01, history=100)
-    scorer.add_truth(40, IDS, POSES)
-    assert scorer.add_pose(pose(140, 0)) == []  # within the history of the last truth: it waits
-    assert scorer.unscorable == 0
-    assert scorer.add_pose(pose(10**9, 1)) == [] and scorer.unscorable == 1  # never kept
-    assert len(scorer.add_truth(140, IDS, POSES)) == 1 and scorer.unscorable == 1
-
-
-def test_what_a_scorer_remembers_of_fixes_is_bounded_too():
-    scorer = FixScorer(dt_s=0.01, history=100, keep_records=False)
-    for k in range(1000):
-        scorer.add_truth(10 * k, IDS, POSES)
-        scorer.add_pose(pose(10 * k, k))
-    assert scorer.scored("r1") == 1000
-    assert len(scorer._known) <= 11 and len(scorer._truth) <= 10  # the last 100 ticks' worth
-
-
-def test_a_scorer_that_keeps_no_records_still_counts():
-    scorer = FixScorer(dt_s=0.01, keep_records=False)
-    scorer.add_truth(40, IDS, POSES)
-    assert len(scorer.add_pose(pose(40, 0))) == 1  # returned to be logged, then forgotten
-    assert scorer.records == [] and scorer.scored("r1") == 1
 
 
 def test_latency_percentiles_are_within_the_bin_width_of_the_exact_ones():
