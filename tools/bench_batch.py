@@ -3,8 +3,8 @@
 For each N it builds 3 beacons + N - 3 agents spread over a square that grows with N (so the
 swarm's density stays that of the 64-robot arena), runs the world's tick (``World.step``, the
 vectorized core the medium runs) with the agents listening to the beacons' channels in turn as
-the paper's protocol has them (:class:`Workload`), and counts the readings it computes. The Ns are measured interleaved, a window of ticks of each in turn, and
-each N's cost per tick is its median window's (:func:`measure`): the machine is shared and its
+the paper's protocol has them (:class:`Workload`), and counts the readings it computes. The Ns
+are measured interleaved, a window of ticks of each in turn, and each N's cost per tick is its median window's (:func:`measure`): the machine is shared and its
 speed drifts by up to 2x over seconds, which would otherwise land on whichever N ran then. Cost
 per reception is printed next to the first N's, and the tick's cost is split into a part fixed
 per tick and a part per reception by a least-squares fit over the Ns (:func:`tick_cost_fit`):
@@ -31,7 +31,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from swarm.core import world as world_module  # noqa: E402
+from swarm.core.world import delivery as delivery_module  # noqa: E402
 from swarm.core.scenario import parse_scenario  # noqa: E402
 from swarm.core.messages import FOREVER, Burst, Reply  # noqa: E402
 from swarm.runtime.process import output_path  # noqa: E402
@@ -59,14 +59,14 @@ def scenario_data(n: int, seed: int = 1) -> dict:
 
 
 class _TimedArithmetic:
-    """While entered, the world's arithmetic (``ARITHMETIC``, as World looks it up in its module
-    on every step) adds the time spent inside to ``seconds``."""
+    """While entered, the world's arithmetic (``ARITHMETIC``, as the world's deliveries look it
+    up in :mod:`swarm.core.world.delivery` on every step) adds the time spent inside to ``seconds``."""
 
     ARITHMETIC = ("received_powers", "read_powers")
 
     def __init__(self) -> None:
         self.seconds = 0.0
-        self._originals = {name: getattr(world_module, name) for name in self.ARITHMETIC}
+        self._originals = {name: getattr(delivery_module, name) for name in self.ARITHMETIC}
 
     def _timed(self, function):
         def timed(*args):
@@ -78,18 +78,18 @@ class _TimedArithmetic:
 
     def __enter__(self) -> "_TimedArithmetic":
         for name, function in self._originals.items():
-            setattr(world_module, name, self._timed(function))
+            setattr(delivery_module, name, self._timed(function))
         return self
 
     def __exit__(self, *exc) -> None:
         for name, function in self._originals.items():
-            setattr(world_module, name, function)
+            setattr(delivery_module, name, function)
 
 
 class Workload:
     """One N's world, driven as the paper's protocol drives it, timed window by window.
 
-    Beacons serve a 10-packet burst every tick (a standing commitment); every agent listens to
+    Beacons serve a 10-packet burst every tick (a commitment until further notice); every agent listens to
     A, B and C in turn for ``LISTEN_TICKS`` ticks each (K = 100 packets), committing to each
     stretch, and the agents start round-robin, so a third of them hears each beacon. Every
     tick delivers as many readings (nothing moves, nothing is lost): they are counted after

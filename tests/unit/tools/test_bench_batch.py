@@ -29,7 +29,7 @@ def test_the_arithmetic_timer_sees_every_call_and_is_taken_out_again(monkeypatch
     calls = {name: 0 for name in tool._TimedArithmetic.ARITHMETIC}
 
     def counting(name):
-        original = getattr(tool.world_module, name)
+        original = getattr(tool.delivery_module, name)
 
         def counted(*args):
             calls[name] += 1
@@ -37,10 +37,10 @@ def test_the_arithmetic_timer_sees_every_call_and_is_taken_out_again(monkeypatch
         return counted
 
     for name in calls:
-        monkeypatch.setattr(tool.world_module, name, counting(name))
-    patched = {name: getattr(tool.world_module, name) for name in calls}
+        monkeypatch.setattr(tool.delivery_module, name, counting(name))
+    patched = {name: getattr(tool.delivery_module, name) for name in calls}
     rows = tool.measure([5], seconds=0.0)
-    assert {name: getattr(tool.world_module, name) for name in calls} == patched
+    assert {name: getattr(tool.delivery_module, name) for name in calls} == patched
     # Powers once per listening stretch (a new plan), read once per stretch of noise drawn ahead.
     stretches = (tool.WARMUP_TICKS + rows[0]["ticks"] + rows[0]["windows"] * tool.LISTEN_TICKS) // tool.LISTEN_TICKS
     assert calls == {"received_powers": stretches, "read_powers": stretches}

@@ -347,9 +347,9 @@ def test_skipping_the_slot_sums_of_isolated_packets_changes_no_bit(tick_data, ki
     model = WebotsModel(sigma=0.2) if kind == "webots" else LogDistanceModel()
     rules = dataclasses.replace(rules, adjacent_leak=0.0, max_range_m=4.0 if tick % 2 else np.inf)
     tx, rx = transmissions(isolated), receivers(robots)
-    assert radio._no_shared_slot(tx.slot, tx.channel)
+    assert radio.planning._no_shared_slot(tx.slot, tx.channel)
     skipped = receive(model, rules, tx, rx, tick, RSSI, LOSS)
-    with mock.patch.object(radio, "_no_shared_slot", return_value=False):
+    with mock.patch.object(radio.planning, "_no_shared_slot", return_value=False):
         summed = receive(model, rules, tx, rx, tick, RSSI, LOSS)
     assert deliveries_equal(skipped, summed)
 
@@ -462,7 +462,7 @@ def test_a_planner_makes_each_robots_share_once_per_channel():
         made.append(args[2].channel.tolist())  # the receivers it plans for: those with new shares
         return real(*args)
 
-    with mock.patch("swarm.core.radio.plan_deliveries", side_effect=counted):
+    with mock.patch("swarm.core.radio.planner.plan_deliveries", side_effect=counted):
         for turn in range(7):
             tuned = dataclasses.replace(rx, channel=np.array([1 + (k + turn) % 3 for k in range(3)], dtype=np.int64))
             plan = planner.plan(tx, tuned, turn)

@@ -1,4 +1,5 @@
-"""The world's tick (swarm.core.world): motion limits. Delivery is covered by test_radio and test_sim."""
+"""The world's tick (swarm.core.world): motion limits, and deliveries kept from tick to tick
+against a twin world that keeps nothing (``World(scenario, cache=False)``)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from unittest import mock
 import numpy as np
 import pytest
 
-from swarm.core import world as world_module
+from swarm.core.world import delivery as delivery_module
 from swarm.core.scenario import load_scenario
 from swarm.core.messages import FOREVER, Burst, Reply
 from swarm.core.radio import DeliveryPlan, DeliveryPlanner
@@ -32,15 +33,6 @@ def replies(command, r2_chatters=False):
 
 def r2_pose(world):
     return world.poses[world.index["r2"]].copy()
-
-
-def step_afresh(world, replies):
-    """``world.step`` with nothing kept from the tick before (what was on air, the plan, the
-    noise drawn ahead, the powers and readings, the inboxes' runs): the reference a world that
-    keeps them must match."""
-    world._air = world._plan = world._planned_for = world._planner = world._planner_for = None
-    world._noise = world._powers = world._read = world._runs = world._runs_for = None
-    return world.step(replies)
 
 
 def assert_same_inboxes(kept, fresh, tick):
@@ -132,7 +124,7 @@ def test_a_kept_delivery_plan_gives_the_readings_of_a_fresh_one_and_is_remade_on
         drawn.append((first_tick, ticks))
         return real_noise(plan, first_tick, ticks)
 
-    kept_world, fresh_world = World(scenario), World(scenario)
+    kept_world, fresh_world = World(scenario), World(scenario, cache=False)
     for tick in range(20):
         if tick == 7:
             kept_world.remove("r2"), fresh_world.remove("r2")
@@ -141,7 +133,7 @@ def test_a_kept_delivery_plan_gives_the_readings_of_a_fresh_one_and_is_remade_on
         reports_now = script(tick)  # r2's reply of tick 7 too, when it is gone: ignored
         with mock.patch.object(DeliveryPlanner, "plan", counted), mock.patch.object(DeliveryPlan, "noise", noise):
             kept = kept_world.step(reports_now)
-        assert_same_inboxes(kept, step_afresh(fresh_world, reports_now), tick)
+        assert_same_inboxes(kept, fresh_world.step(reports_now), tick)
     assert np.array_equal(kept_world.poses, fresh_world.poses)
     # Remade at the start, when r1 switches channel (3), when r2's chatter starts, moves and
     # stops (4, 5, 6, 7: it also leaves) and when it comes back to listen (8); kept through r2's
@@ -175,7 +167,7 @@ def test_powers_are_read_once_while_the_plans_robots_stand_still_and_again_once_
         return out
 
     powered, read = [], []
-    real_powers, real_read = world_module.received_powers, world_module.read_powers
+    real_powers, real_read = delivery_module.received_powers, delivery_module.read_powers
 
     def powers(*args):
         powered.append(kept_world.tick)
@@ -185,13 +177,13 @@ def test_powers_are_read_once_while_the_plans_robots_stand_still_and_again_once_
         read.append((kept_world.tick, len(normals)))  # the ticks of noise read at once
         return real_read(model, powers, normals)
 
-    kept_world, fresh_world = World(scenario), World(scenario)
+    kept_world, fresh_world = World(scenario), World(scenario, cache=False)
     r2_start = r2_pose(kept_world)
     for tick in range(30):
         reports_now = script(tick)
-        with mock.patch("swarm.core.world.received_powers", side_effect=powers), mock.patch("swarm.core.world.read_powers", side_effect=reading):
+        with mock.patch("swarm.core.world.delivery.received_powers", side_effect=powers), mock.patch("swarm.core.world.delivery.read_powers", side_effect=reading):
             kept = kept_world.step(reports_now)
-        assert_same_inboxes(kept, step_afresh(fresh_world, reports_now), tick)
+        assert_same_inboxes(kept, fresh_world.step(reports_now), tick)
         assert [(source.sender, source.count) for source in kept["r1"].sources] == [("A", 10)]
     assert not np.array_equal(r2_pose(kept_world)[:2], r2_start[:2])
     # Every standing stretch is read to its end at once; a moving robot's, tick by tick.
@@ -207,13 +199,13 @@ def test_inboxes_follow_sir_losses_that_come_and_go_within_one_plan():
     beacons = {rid: Reply(rid, 0, bursts=(Burst(ch, tuple(range(10)), "beacon", rid),), until=FOREVER)
                for rid, ch in (("A", 1), ("B", 2), ("C", 3))}
     listening = Reply("r1", 0, channel=2, until=FOREVER)
-    kept_world, fresh_world = World(scenario), World(scenario)
+    kept_world, fresh_world = World(scenario), World(scenario, cache=False)
     heard_b = []
     for tick in range(240):
         v = MOTION.speed_mps if tick < 120 else -MOTION.speed_mps
         reports_now = {**beacons, "r1": listening, "r2": Reply("r2", tick, bursts=(Burst(2, (0,), "chatter"),), command=(v, 0.0))}
         kept = kept_world.step(reports_now)
-        assert_same_inboxes(kept, step_afresh(fresh_world, reports_now), tick)
+        assert_same_inboxes(kept, fresh_world.step(reports_now), tick)
         heard_b.append(sum(source.count for source in kept["r1"].sources if source.role == "B"))
     # B's packet in r2's slot: heard, lost on the way in, heard again (its other nine always).
     assert heard_b[0] == 10 and 9 in heard_b and heard_b[-1] == 10
@@ -223,14 +215,14 @@ def test_inboxes_follow_sir_losses_that_come_and_go_within_one_plan():
 def test_announced_coordinates_reach_the_inboxes_bit_for_bit_and_may_be_arrays():
     # Replies equal by == (0.0 == -0.0 == 0) put the same packets on air; the inboxes must still
     # carry exactly what each tick's bursts announce. Announcing an array is no error either.
-    kept_world, fresh_world = World(load_scenario()), World(load_scenario())
+    kept_world, fresh_world = World(load_scenario()), World(load_scenario(), cache=False)
     for tick, announced in enumerate([(0.0, 0.0, 0.0), (-0.0, 0.0, 0.0), (0, 0, 0), np.array([1.0, 2.0, 0.0]), (1.0, 2.0, 0.0)]):
         reports_now = {rid: Reply(rid, tick, bursts=(Burst(ch, tuple(range(10)), "beacon", rid, coordinates=announced),), until=FOREVER)
                        for rid, ch in (("A", 1), ("B", 2), ("C", 3))}
         reports_now.update(r1=Reply("r1", tick, channel=1, until=FOREVER), r2=Reply("r2", tick, channel=2, until=FOREVER))
         kept = kept_world.step(reports_now)
         assert repr(kept["r1"].coordinates["A"]) == repr(announced)
-        assert_same_inboxes(kept, step_afresh(fresh_world, reports_now), tick)
+        assert_same_inboxes(kept, fresh_world.step(reports_now), tick)
 
 
 
@@ -238,10 +230,10 @@ def test_a_burst_of_another_kind_is_sent_at_its_own_power():
     # Same channel, same slot, every tick a new reply: only the kind changes, and with it the
     # transmit power (chatter at a quarter of a beacon's here).
     scenario = load_scenario(overrides=["chatter.tx_power=0.25"])
-    kept_world, fresh_world = World(scenario), World(scenario)
+    kept_world, fresh_world = World(scenario), World(scenario, cache=False)
     for tick in range(4):
         kind = "chatter" if tick % 2 else "beacon"
         reports_now = {"A": Reply("A", tick, bursts=(Burst(1, (0,), kind, "A"),), until=FOREVER),
                        "r1": Reply("r1", tick, channel=1, until=FOREVER)}
         kept = kept_world.step(reports_now)
-        assert_same_inboxes(kept, step_afresh(fresh_world, reports_now), tick)
+        assert_same_inboxes(kept, fresh_world.step(reports_now), tick)

@@ -1,0 +1,106 @@
+"""What the robots' replies put on air during a tick, as values a cache can key on.
+
+:class:`AirKeys` are the replies' values that decide what a tick delivers: the packets on air
+(per robot, each burst's channel, slots and kind, which sets its power), every robot's channel,
+and what the bursts announce (roles, coordinates, ranges: they change no reading, only what the
+inboxes say). :class:`OnAir` is the packets themselves, laid out for the radio.
+"""
+
+from __future__ import annotations
+
+import operator
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm.core.messages import Burst, Reply
+from swarm.core.radio import Transmissions
+
+#: A robot that does not step this tick (dead, or no reply): it sends and hears nothing.
+NOT_STEPPING = None
+
+
+def _packets_of(reply: Reply | None) -> tuple | None:
+    """``(channel, slots, kind)`` of each burst of ``reply``: the packets it puts on air."""
+    if reply is None:
+        return NOT_STEPPING
+    return tuple((burst.channel, burst.slots, burst.kind) for burst in reply.bursts)
+
+
+def _announced(reply: Reply | None) -> tuple:
+    """What each burst of ``reply`` announces, bit for bit: ``repr`` tells 0.0 from -0.0 and
+    0 from 0.0, which ``==`` does not, and takes arrays too."""
+    if reply is None:
+        return ()
+    return tuple((burst.role, repr(burst.coordinates), repr(burst.ranges)) for burst in reply.bursts)
+
+
+@dataclass(frozen=True)
+class AirKeys:
+    """The values of one tick's replies (one per robot, None for one not stepping) that decide
+    its deliveries: ``packets`` and ``tuning`` (every robot's channel, -1 for none) decide the
+    delivery plan, ``announced`` the inboxes' texts."""
+
+    replies: tuple[Reply | None, ...]
+    packets: tuple
+    tuning: tuple[int, ...]
+    announced: tuple
+
+    @classmethod
+    def of(cls, replies: tuple[Reply | None, ...], last: "AirKeys | None" = None) -> "AirKeys":
+        """The keys of ``replies``. Replies are immutable, so the very replies of ``last``
+        have its keys: they are not worked out again (the common tick)."""
+        if last is not None and all(map(operator.is_, replies, last.replies)):
+            return last
+        return cls(replies, tuple(map(_packets_of, replies)),
+                   tuple(-1 if reply is None else int(reply.channel) for reply in replies),
+                   tuple(map(_announced, replies)))
+
+    @property
+    def order(self) -> list[int]:
+        """The robots stepping this tick, in index order."""
+        return [i for i, reply in enumerate(self.replies) if reply is not None]
+
+
+@dataclass(frozen=True)
+class OnAir:
+    """The packets on air (``tx``, its positions those of the tick it was made: the world
+    refreshes them), each packet's burst (``burst_of_packet``, indexing the stepping robots'
+    bursts in order) and the robots stepping (``order``)."""
+
+    tx: Transmissions
+    burst_of_packet: np.ndarray
+    order: list[int]
+
+
+def on_air(replies: tuple[Reply | None, ...], positions: np.ndarray, keys: np.ndarray, tx_power: dict[str, float]) -> OnAir:
+    """Every packet the stepping robots' ``replies`` send, from ``positions`` (N, 3), with the
+    robots' noise words ``keys`` (N,) and each burst kind's transmit power (1.0 if unlisted)."""
+    order = [i for i, reply in enumerate(replies) if reply is not None]
+    sender, channel, slot, burst_of_packet, power = [], [], [], [], []
+    bursts = 0
+    for i in order:
+        for burst in replies[i].bursts:
+            n = len(burst.slots)
+            sender += [i] * n
+            channel += [burst.channel] * n
+            slot += burst.slots
+            burst_of_packet += [bursts] * n
+            power += [tx_power.get(burst.kind, 1.0)] * n
+            bursts += 1
+    # One conversion for the four integer columns (each conversion has a fixed cost).
+    sender_arr, channel_arr, slot_arr, burst_arr = np.array([sender, channel, slot, burst_of_packet], dtype=np.int64)
+    tx = Transmissions(
+        position=positions.take(sender_arr, axis=0),
+        channel=channel_arr,
+        slot=slot_arr,
+        power=np.array(power, dtype=float),
+        sender=sender_arr,
+        sender_key=keys.take(sender_arr),
+    )
+    return OnAir(tx, burst_arr, order)
+
+
+def bursts_on_air(ids: list[str], replies: tuple[Reply | None, ...], order: list[int]) -> list[tuple[str, Burst]]:
+    """``(sender id, burst)`` of every burst on air, in the order of :attr:`OnAir.burst_of_packet`."""
+    return [(ids[i], burst) for i in order for burst in replies[i].bursts]
