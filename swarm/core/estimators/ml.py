@@ -132,6 +132,7 @@ from swarm.core.estimators.base import (
     is_noise_free,
     range_weights,
 )
+from swarm.core.estimators.least_squares import curvature_by_differences, levenberg_marquardt
 from swarm.core.estimators.paper import robocentric_position
 
 METHOD = "ml"
@@ -144,8 +145,6 @@ STEP_TOLERANCE = 1e-12
 MAHALANOBIS_TOLERANCE = 1e-14
 #: Relative step of the central differences for the ranges' second derivatives.
 HESSIAN_STEP = 1e-5
-#: Initial, minimum and maximum Levenberg-Marquardt damping (relative to diag(J^T W J)).
-DAMPING_START, DAMPING_MIN, DAMPING_MAX = 1e-3, 1e-12, 1e12
 #: Bearings of the ring of restart points.
 RING_STARTS = 12
 #: Restart when the cost exceeds the chi-square(m - n) quantile at this many standard normal
@@ -297,20 +296,6 @@ def _predict(mode: str, receivers: np.ndarray, params: np.ndarray, heights: np.n
     return d, np.where(np.isfinite(jac), jac, 0.0), ok
 
 
-def _range_hessians(mode: str, receivers, params: np.ndarray, heights, centre) -> np.ndarray:
-    """Second derivatives ``d^2 d_i / dq^2`` (P, m, n, n) by central differences of the Jacobian."""
-    n_par = params.shape[1]
-    scale = np.maximum(1.0, np.abs(params))
-    out = np.empty(params.shape[:1] + (len(receivers), n_par, n_par))
-    for k in range(n_par):
-        step = np.zeros_like(params)
-        step[:, k] = HESSIAN_STEP * scale[:, k]
-        _, jac_plus, _ = _predict(mode, receivers, params + step, heights, centre)
-        _, jac_minus, _ = _predict(mode, receivers, params - step, heights, centre)
-        out[:, :, :, k] = (jac_plus - jac_minus) / (2.0 * step[:, k, None, None])
-    return 0.5 * (out + np.swapaxes(out, 2, 3))
-
-
 def _cartesian(mode: str, params: np.ndarray, heights: np.ndarray, centre: np.ndarray, z0: float):
     """Robocentric positions (P, 3) and ``ds/dparams`` (P, 3, n); ``squared`` takes z >= z0."""
     rho, phi = params[:, 0], params[:, 1]
@@ -345,64 +330,31 @@ def _cartesian(mode: str, params: np.ndarray, heights: np.ndarray, centre: np.nd
 
 
 def _levenberg_marquardt(mode, receivers, ranges, counts, model, start, heights, centre):
-    """Batched LM: minimize ``sum_i w_i (d_hat_i - d_i(p))^2`` for each row independently.
+    """Fit ``sum_i w_i (d_hat_i - d_i(p))^2`` for each row independently
+    (:func:`~swarm.core.estimators.least_squares.levenberg_marquardt`, Newton steps where the
+    full Hessian is positive definite): ``(params, cost, converged, iterations)``.
 
-    Each iteration solves ``(J^T W J + lambda diag(J^T W J)) step = J^T W (d_hat - d)``, accepts
-    the step when it lowers the cost (lambda / 10) and else retries with lambda x 10. The
-    weights ``w_i = I_d(d_hat_i, K_i)`` are the Fisher weights at the *measured* ranges, fixed
-    during the iteration so that LM descends one function: re-evaluated at each iterate they
-    move with it, and the iteration can cycle along the flat bearing valley of a distant
-    beacon. The two differ at second order in the noise (relative ``sigma^2 / K``).
+    The weights ``w_i = I_d(d_hat_i, K_i)`` are the Fisher weights at the *measured* ranges,
+    fixed for the whole solve, so that it descends one function (why:
+    :mod:`~swarm.core.estimators.least_squares`). Noise comparable to the aperture makes the
+    residual term of the Hessian as large as the Gauss-Newton one, where plain Gauss-Newton
+    converges only linearly: the ranges' second derivatives come from central differences of
+    the analytic Jacobian.
     """
-    params = np.array(start, dtype=float)
-    n_prob, n_par = params.shape
-    d, jac, ok = _predict(mode, receivers, params, heights, centre)
-    damping = np.full(n_prob, DAMPING_START)
-    done = np.zeros(n_prob, dtype=bool)
-    converged = np.zeros(n_prob, dtype=bool)
-    eye = np.eye(n_par)
-    noise_free = is_noise_free(model)
-    w = range_weights(model, ranges, counts)
-    iterations = 0
-    for iterations in range(1, MAX_ITERATIONS + 1):
-        active = ~done & ok
-        if not np.any(active):
-            break
-        r = ranges - d
-        cost = np.sum(w * r * r, axis=1)
-        normal = np.einsum("pmi,pm,pmj->pij", jac, w, jac)
-        grad = np.einsum("pmi,pm,pm->pi", jac, w, r)
-        # Newton: the cost's Hessian / 2 is J^T W J - sum_i w_i r_i d''_i. Noise comparable to
-        # the aperture makes the residual term as large as the Gauss-Newton one, where plain
-        # Gauss-Newton converges only linearly; use the full Hessian where it is positive
-        # definite (d'' by central differences of the analytic Jacobian).
-        curvature = _range_hessians(mode, receivers, params, heights, centre)
-        hessian = normal - np.einsum("pm,pm,pmij->pij", w, r, curvature)
-        definite = np.all(np.linalg.eigvalsh(np.where(np.isfinite(hessian), hessian, 0.0)) > 0.0, axis=1)
-        hessian = np.where(definite[:, None, None], hessian, normal)
-        diag = np.diagonal(normal, axis1=1, axis2=2)
-        floor = 1e-12 * np.max(diag, axis=1, keepdims=True) + 1e-300
-        system = hessian + (damping[:, None] * (diag + floor))[:, :, None] * eye
-        try:
-            step = np.linalg.solve(system, grad[..., None])[..., 0]
-        except np.linalg.LinAlgError:
-            step = np.stack([np.linalg.lstsq(a, b, rcond=None)[0] for a, b in zip(system, grad)])
-        step = np.where(np.isfinite(step), step, 0.0)
-        trial = params + step
-        d_t, jac_t, ok_t = _predict(mode, receivers, trial, heights, centre)
-        cost_t = np.sum(w * np.square(ranges - d_t), axis=1)
-        accept = active & ok_t & (cost_t <= cost)
-        small = np.max(np.abs(step), axis=1) <= STEP_TOLERANCE * (1.0 + np.max(np.abs(params), axis=1))
-        if not noise_free:  # or a step far below one standard deviation: (step^T J^T W J step)
-            small |= np.einsum("pi,pij,pj->p", step, normal, step) <= MAHALANOBIS_TOLERANCE
-        params[accept], d[accept], jac[accept] = trial[accept], d_t[accept], jac_t[accept]
-        damping = np.where(accept, np.maximum(damping / 10.0, DAMPING_MIN), np.where(active, damping * 10.0, damping))
-        finished = active & ((accept & small) | (damping > DAMPING_MAX))  # no descent left: a minimum
-        converged |= finished
-        done |= finished
-    cost = np.sum(w * np.square(ranges - d), axis=1)
-    converged &= ok & np.all(np.isfinite(params), axis=1)
-    return params, cost, converged, iterations
+    def predict(params: np.ndarray):
+        return _predict(mode, receivers, params, heights, centre)
+
+    solution = levenberg_marquardt(
+        predict,
+        ranges,
+        range_weights(model, ranges, counts),
+        start,
+        curvature=lambda params: curvature_by_differences(predict, params, HESSIAN_STEP),
+        max_iterations=MAX_ITERATIONS,
+        step_tolerance=STEP_TOLERANCE,
+        information_tolerance=None if is_noise_free(model) else MAHALANOBIS_TOLERANCE,
+    )
+    return solution.params, solution.cost, solution.converged, solution.iterations
 
 
 def _ring(mode: str, ranges: np.ndarray, params: np.ndarray, count: int = RING_STARTS) -> np.ndarray:

@@ -9,7 +9,8 @@ heading. With ranges ``d_hat`` inverted from the mean readings, the weighted lea
 
 (``I_d`` the Fisher information of a range, :meth:`range_information`) is the maximum-likelihood
 estimate to first order in the noise. It is solved by Gauss-Newton with Levenberg-Marquardt
-damping from a closed-form start; the covariance is the inverse Fisher information
+damping (:mod:`~swarm.core.estimators.least_squares`, the weights at the measured ranges) from
+a closed-form start; the covariance is the inverse Fisher information
 ``(J^T W J)^-1`` at the solution. A noise-free model (``sigma = 0``: infinite information) is
 solved with the relative weights ``K / d^2`` and gives a zero covariance; its ranges must then be
 fitted exactly (``NOISE_FREE_RESIDUAL``), so noise-free readings with cross-talk in them (an
@@ -32,7 +33,6 @@ the robot's plane (a coplanar scene leaves z's sign ambiguous and its informatio
 from __future__ import annotations
 
 import functools
-import math
 
 import numpy as np
 
@@ -46,12 +46,18 @@ from swarm.core.estimators.base import (
     is_noise_free,
     range_weights,
 )
+from swarm.core.estimators.least_squares import curvature_by_differences, levenberg_marquardt
 
 METHOD = "surveyed"
 #: Levenberg-Marquardt iterations before a solve counts as not converged. At sigma_dB = 6 a few
 #: fixes in a thousand need 50-100 (the bench); none of its 24,000 needs more than 100.
 MAX_ITERATIONS = 200
 STEP_TOLERANCE = 1e-12
+#: Relative step of the central differences for the ranges' second derivatives.
+HESSIAN_STEP = 1e-5
+#: A step whose squared length in standard deviations, ``step^T J^T W J step``, is below this
+#: also ends the solve: far below any error the noise leaves.
+INFORMATION_TOLERANCE = 1e-14
 #: How far (in standard deviations of a standard normal) the fit's chi-square statistic may lie
 #: before the readings count as inconsistent with the announced coordinates: 6 sigma, about
 #: one correct fix in a billion (the bench's 24,000 fixes at up to 50 % and 6 dB have none).
@@ -66,40 +72,27 @@ HEADING_STARTS = 8
 SINGULAR_TOLERANCE = 1e-12
 
 
-def _levenberg_marquardt(model, d_hat, counts, planar_z, layout_xyz, beacons, theta):
-    """Minimize ``sum w (d_hat - d(theta))^2`` from ``theta`` (weights ``I_d`` at the current
-    ranges): ``(theta, d, jacobian, converged)``, or None when the information is singular.
+def _solve(model, d_hat, counts, planar_z, layout_xyz, beacons, theta):
+    """Minimize ``sum w (d_hat - d(theta))^2`` from ``theta``
+    (:func:`~swarm.core.estimators.least_squares.levenberg_marquardt`, Newton steps where the
+    full Hessian is positive definite: readings that no pose explains leave residuals large
+    enough to make Gauss-Newton zig-zag for hundreds of iterations), the weights ``I_d`` at the
+    measured ranges, fixed for the solve (why: :mod:`~swarm.core.estimators.least_squares`):
+    ``(theta, d, jacobian, converged)``."""
 
-    Each step solves ``(J^T W J + lambda diag(J^T W J)) step = J^T W (d_hat - d)``; a step that
-    lowers the cost is taken and ``lambda`` shrinks tenfold, else it grows tenfold."""
-    damping = 1e-3
-    d, jac = _predict(theta, planar_z, layout_xyz, beacons)
-    w = range_weights(model, d_hat, counts)
-    cost = float(np.sum(w * (d_hat - d) ** 2))
-    for _ in range(MAX_ITERATIONS):
-        w = range_weights(model, d, counts)
-        jw = (jac * w[..., None]).reshape(-1, jac.shape[-1])
-        normal = jw.T @ jac.reshape(-1, jac.shape[-1])
-        grad = jw.T @ (d_hat - d).ravel()
-        try:
-            step = np.linalg.solve(normal + damping * np.diag(np.diag(normal)), grad)
-        except np.linalg.LinAlgError:
-            return None
-        trial = theta + step
-        d_t, jac_t = _predict(trial, planar_z, layout_xyz, beacons)
-        cost_t = float(np.sum(w * (d_hat - d_t) ** 2))
-        if cost_t <= cost:
-            theta, d, jac, cost = trial, d_t, jac_t, cost_t
-            damping = max(damping / 10.0, 1e-12)
-            if np.max(np.abs(step)) < STEP_TOLERANCE * (1.0 + np.max(np.abs(theta))):
-                return theta, d, jac, bool(np.all(np.isfinite(theta)))
-        else:
-            damping *= 10.0
-            if damping > 1e12:
-                # No descent direction left: at a minimum to machine precision (unless the cost
-                # itself is not a number, which nothing can descend).
-                return theta, d, jac, math.isfinite(cost) and bool(np.all(np.isfinite(theta)))
-    return theta, d, jac, False
+    def predict(params: np.ndarray):
+        d, jac = _predict(params[0], planar_z, layout_xyz, beacons)
+        return d.reshape(1, -1), jac.reshape(1, d.size, -1), np.all(np.isfinite(d), keepdims=True).reshape(1)
+
+    weights = range_weights(model, d_hat, counts).reshape(1, -1)
+    solution = levenberg_marquardt(predict, d_hat.reshape(1, -1), weights, theta[None, :],
+                                   curvature=lambda params: curvature_by_differences(predict, params, HESSIAN_STEP),
+                                   max_iterations=MAX_ITERATIONS,
+                                   step_tolerance=STEP_TOLERANCE,
+                                   information_tolerance=None if is_noise_free(model) else INFORMATION_TOLERANCE)
+    n = len(theta)
+    return (solution.params[0], solution.predicted[0].reshape(d_hat.shape), solution.jacobian[0].reshape(*d_hat.shape, n),
+            bool(solution.converged[0]))
 
 
 def _misfit(measurement: Measurement, roles, d: np.ndarray, counts: np.ndarray) -> float:
@@ -176,6 +169,32 @@ def estimate(
     ambiguous (the mirror image across their line fits as well), so the solver starts from
     ``initial`` ``(x, y, z, heading)`` (its dead-reckoned pose) and finds the nearby minimum.
     """
+    inputs = _inputs(measurement, roles)
+    if isinstance(inputs, Fix):
+        return inputs
+    ranges, beacons = inputs
+    layout = measurement.layout
+    planar_z = height if planar else None
+    d_hat = np.stack([ranges[role] for role in roles], axis=1)  # (m, beacons)
+    counts = np.stack([measurement.observations[role].count for role in roles], axis=1)
+    if initial is not None:
+        start = np.asarray(initial, dtype=float).reshape(4)
+        theta = start[[0, 1, 3]] if planar else start.copy()
+    else:
+        try:
+            w = range_weights(measurement.model, d_hat, counts)
+            theta = _initial_guess(ranges, layout.centre_index, beacons, planar_z, layout.positions, d_hat, w)
+        except np.linalg.LinAlgError:
+            return Fix.failed(METHOD, "not-converged", "no closed-form start from these ranges")
+    solve = functools.partial(_solve, measurement.model, d_hat, counts, planar_z, layout.positions, beacons)
+    fitted = _best_fit(measurement, roles, solve, theta, d_hat, counts)
+    if isinstance(fitted, Fix):
+        return fitted
+    return _fix_from(measurement.model, *fitted, counts, planar, height)
+
+
+def _inputs(measurement: Measurement, roles: tuple[str, ...]) -> tuple[dict[str, np.ndarray], np.ndarray] | Fix:
+    """The ranges per role and the announced beacon coordinates (beacons, 3), or why not."""
     ranges = beacon_ranges(METHOD, measurement, roles)
     if isinstance(ranges, Fix):
         return ranges
@@ -187,35 +206,22 @@ def estimate(
         return Fix.failed(METHOD, "reading-not-finite", "announced beacon coordinates are not finite")
     if np.all(beacons == beacons[0]):
         return Fix.failed(METHOD, "coincident-beacons", "all announced beacon coordinates coincide")
-    layout = measurement.layout
-    centre = layout.centre_index
-    planar_z = height if planar else None
-    d_hat = np.stack([ranges[role] for role in roles], axis=1)  # (m, beacons)
-    counts = np.stack([measurement.observations[role].count for role in roles], axis=1)
-    noise_free = is_noise_free(measurement.model)
-    w = range_weights(measurement.model, d_hat, counts)
+    return ranges, beacons
 
-    if initial is not None:
-        start = np.asarray(initial, dtype=float).reshape(4)
-        theta = start[[0, 1, 3]] if planar else start.copy()
-    else:
-        try:
-            theta = _initial_guess(ranges, centre, beacons, planar_z, layout.positions, d_hat, w)
-        except np.linalg.LinAlgError:
-            return Fix.failed(METHOD, "not-converged", "no closed-form start from these ranges")
-    theta_start = theta.copy()
-    solve = functools.partial(_levenberg_marquardt, measurement.model, d_hat, counts, planar_z, layout.positions, beacons)
-    solved = solve(theta)
-    if solved is None:
-        # A parameter with no information at all (e.g. z of a coplanar scene, planar=False).
-        return Fix.failed(METHOD, "layout-unsupported", "the Fisher information is singular")
-    if not solved[3]:
+
+def _best_fit(measurement: Measurement, roles, solve, theta_start: np.ndarray, d_hat: np.ndarray, counts: np.ndarray):
+    """``(theta, d, jacobian)`` of the fit that explains the readings, or a failed Fix.
+
+    A fit explains them when its misfit is within ``limit``: for noisy readings their
+    chi-square within ``FIT_Z`` of chi2(readings - unknowns); noise-free readings have no
+    chi-square (zero variance), so their ranges must be fitted exactly, up to the solver's
+    rounding (``NOISE_FREE_RESIDUAL``)."""
+    theta, d, jac, converged = solve(theta_start)
+    if not converged:
         return Fix.failed(METHOD, "not-converged")
-    theta, d, jac, _ = solved
+    noise_free = is_noise_free(measurement.model)
     dof = d_hat.size - theta.size
     if noise_free:
-        # Noise-free readings have no chi-square (zero variance): the ranges must be fitted
-        # exactly, up to the solver's rounding.
         def misfit_at(d: np.ndarray) -> float:
             return float(np.max(np.abs(d_hat - d) / (1.0 + d_hat)))
 
@@ -234,30 +240,36 @@ def estimate(
             start = theta_start.copy()
             start[-1] += 2.0 * np.pi * k / HEADING_STARTS
             again = solve(start)
-            if again is None or not again[3]:
+            if not again[3]:
                 continue
             misfit_again = misfit_at(again[1])
             if misfit_again < misfit:
                 theta, d, jac, _ = again
                 misfit = misfit_again
-
     if not misfit <= limit:
         # No pose explains the readings with the beacons where they say they are (a wrong
         # announcement, or another radio model): no covariance would tell the truth.
         if noise_free:
             return Fix.failed(METHOD, "readings-inconsistent", f"noise-free ranges missed by up to {misfit:.3g} x (1 + range)")
         return Fix.failed(METHOD, "readings-inconsistent", f"chi-square {misfit:.3g} for {dof} degrees of freedom")
-    w = range_weights(measurement.model, d, counts)
+    return theta, d, jac
+
+
+def _fix_from(model, theta: np.ndarray, d: np.ndarray, jac: np.ndarray, counts: np.ndarray, planar: bool, height: float) -> Fix:
+    """The fix at ``theta`` with its covariance, the inverse Fisher information ``(J^T W J)^-1``
+    at the fitted ranges ``d`` (zero for a noise-free model), or why there is none."""
+    w = range_weights(model, d, counts)
     flat = jac.reshape(-1, jac.shape[-1])
     information = (flat * w.ravel()[:, None]).T @ flat
     if not np.all(np.isfinite(information)):
         return Fix.failed(METHOD, "not-converged")
     eigenvalues = np.linalg.eigvalsh(information)
     if not eigenvalues[0] > SINGULAR_TOLERANCE * eigenvalues[-1]:
+        # A parameter with no information at all (e.g. z of a coplanar scene, planar=False).
         return Fix.failed(METHOD, "layout-unsupported", "the Fisher information is singular")
     covariance = np.zeros((4, 4))
     keep = [0, 1, 3] if planar else [0, 1, 2, 3]
-    if not noise_free:
+    if not is_noise_free(model):
         covariance[np.ix_(keep, keep)] = np.linalg.inv(information)
     if planar:
         position = np.array([theta[0], theta[1], height])

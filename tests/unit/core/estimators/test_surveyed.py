@@ -148,8 +148,11 @@ def test_noise_free_readings_that_fit_no_pose_give_no_fix(model, error_m):
     assert not fix.ok and fix.reason == "readings-inconsistent" and "noise-free ranges missed" in fix.detail
 
 def test_a_start_in_a_wrong_basin_is_started_again_around_the_heading_circle(monkeypatch):
-    # One of the bench's fixes at 6 dB (arena, seed 0, chunk 1, trial 12): from the closed-form
-    # start the solver settles 0.7 m off with a chi-square of 2550 for 12 degrees of freedom.
+    # One of the bench's fixes at 6 dB (arena, seed 0, chunk 1, trial 12). From the closed-form
+    # start the Gauss-Newton solver once settled 0.7 m off there (chi-square 2550 for 12
+    # degrees of freedom); Newton steps reach the right minimum from it, but from a
+    # dead-reckoned start 5 m off with the heading reversed the solver settles in a wrong
+    # basin (chi-square 94 for 12).
     tool = load_tool("bench_accuracy")
     layout, model = enhanced_layout(tool.RADIUS_M), tool.make_model("log-distance", 6.0)
     rng = tool._chunk_rng(0, 1)
@@ -157,11 +160,14 @@ def test_a_start_in_a_wrong_basin_is_started_again_around_the_heading_circle(mon
     readings = tool.mean_readings(model, tool.true_distances(poses, layout), rng.standard_normal((100, layout.size, 3)))
     observations = {r: BeaconObservation(readings[12, :, j], np.full(layout.size, 100), tool.TRIANGLE[j]) for j, r in enumerate("ABC")}
     measurement = Measurement(layout, model, observations)
+    frame = beacon_frame(*tool.TRIANGLE)
+    truth = frame.to_global(poses[12, :3])
+    assert ESTIMATE(measurement).ok
+    start = np.array([7.0, 3.0, 0.0, float(frame.heading_to_global(poses[12, 3:4])[0]) + np.pi])
     monkeypatch.setattr(surveyed, "HEADING_STARTS", 1)  # no second start
-    assert ESTIMATE(measurement).reason == "readings-inconsistent"
+    assert ESTIMATE(measurement, initial=start).reason == "readings-inconsistent"
     monkeypatch.undo()
-    fix = ESTIMATE(measurement)
-    truth = beacon_frame(*tool.TRIANGLE).to_global(poses[12, :3])
+    fix = ESTIMATE(measurement, initial=start)
     assert fix.ok and np.linalg.norm(fix.position - truth) < 0.3
 
 
