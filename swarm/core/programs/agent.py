@@ -1,0 +1,242 @@
+"""The agent program: the paper's protocol (tune, collect, fix, move) and beacon failover."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swarm.core.estimators import BEACON_ROLES, Fix, Measurement, get_estimator
+from swarm.core.messages import FOREVER, RADIO_OFF, Burst, Inbox, PublishedFix, Reply, RobotSpec
+from swarm.core.programs.beacon import BeaconProgram
+from swarm.core.programs.common import Accumulator, Step, runs_of
+from swarm.core.rng import Stream, name_word
+from swarm.core.scenario import signal_model
+
+
+@dataclass
+class AgentState:
+    """Everything an agent remembers between ticks."""
+
+    phase: str = "measure"  # "measure" | "move" | "done"
+    target: int = 0  # index into BEACON_ROLES while measuring
+    fixes: int = 0
+    accumulators: dict[str, Accumulator] = field(default_factory=dict)
+    plan: list[tuple[float, float, int]] = field(default_factory=list)  # (v, omega, ticks) segments
+    last_fix: Fix | None = None
+    rejected_readings: int = 0
+    frame_lost: str | None = None  # the lost beacon role, robot-only setting
+    dead_reckoning: np.ndarray | None = None  # (x, y, z, heading): last fix + odometry since
+
+
+class AgentProgram:
+    """An agent runs the paper's protocol: tune, collect, fix, move."""
+
+    def __init__(self, spec: RobotSpec) -> None:
+        if spec.role != "agent":
+            raise ValueError(f"{spec.id}: not an agent")
+        self.spec = spec
+        self.layout = spec.layout
+        self.model = signal_model(spec.radio, spec.beacons.tx_power)  # it ranges the beacons
+        self.estimator = get_estimator(spec.agent.localizer)
+        self.state = AgentState(accumulators={r: Accumulator.empty(self.layout.size) for r in BEACON_ROLES})
+        self._needs_coordinates = spec.agent.localizer == "surveyed"
+        self.live_agents = set(spec.agents)
+        self.live_beacons = dict(spec.beacon_ids)
+        #: Set when this agent won an election: the beacon program it becomes.
+        self.successor: BeaconProgram | None = None
+        self._key = name_word(spec.id)
+        self._motion = Stream(spec.seed, "motion")
+        self._chatter = Stream(spec.seed, "chatter")
+        self._last_command = (0.0, 0.0)
+
+    @property
+    def done(self) -> bool:
+        """True once the agent has made all its fixes."""
+        return self.state.phase == "done"
+
+    @property
+    def rejected_readings(self) -> int:
+        """Readings it could not use (NaN, infinite or of the wrong shape), as an agent and as
+        the beacon it may have become."""
+        return self.state.rejected_readings + (self.successor.rejected_readings if self.successor else 0)
+
+    def step(self, inbox: Inbox) -> Step:
+        """Consume one tick's readings; decide this tick's channel, motion and transmissions."""
+        state, pose = self.state, None
+        if state.dead_reckoning is not None and inbox.odometry != (0.0, 0.0):
+            # The world's motion model: x += d cos(h), y += d sin(h), then h += dh.
+            distance, turn = inbox.odometry
+            state.dead_reckoning[0] += distance * math.cos(state.dead_reckoning[3])
+            state.dead_reckoning[1] += distance * math.sin(state.dead_reckoning[3])
+            state.dead_reckoning[3] += turn
+        events = self._membership(inbox.lost) if inbox.lost else ()
+        if self.successor is not None:
+            step = self.successor.step(inbox)
+            return Step(step.reply, None, events + step.events)
+        if state.frame_lost is not None and state.phase != "done":
+            # Say it once, as a fix that failed, and stop: any later fix would be in another frame.
+            lost = Fix.failed(self.spec.agent.localizer, "frame-lost", f"beacon {state.frame_lost} is gone")
+            pose = PublishedFix(self.spec.id, inbox.tick, state.fixes, lost)
+            state.fixes += 1
+            state.phase, state.plan = "done", []
+        if state.phase == "measure":
+            self._collect(inbox)
+            acc = state.accumulators[BEACON_ROLES[state.target]]
+            if acc.count.min() >= self.spec.agent.packets_per_source:
+                state.target += 1
+                if state.target == len(BEACON_ROLES):
+                    pose = self._fix(inbox.tick)
+        command, channel = (0.0, 0.0), RADIO_OFF
+        if state.phase == "move":  # the radio stays off for every tick the robot moves in
+            command = self._next_command()
+        elif state.phase == "measure":
+            channel = self.spec.beacon_channels[BEACON_ROLES[state.target]]
+        reply = Reply(
+            self.spec.id, inbox.tick, channel, self._chatter_bursts(inbox.tick), command, state.fixes, self.done,
+            until=self._until(inbox.tick, moving=command != (0.0, 0.0)),
+        )
+        return Step(reply, pose, events)
+
+    def _until(self, tick: int, moving: bool) -> int:
+        """The last tick this tick's actions are sure to stand for (see :class:`Reply`)."""
+        state = self.state
+        if self.spec.chatter.enabled and self.spec.chatter.rate_hz > 0.0:
+            return tick  # chatter is random per tick
+        if moving:
+            # Still inside the segment just commanded: the same command for its remaining ticks.
+            return tick + state.plan[0][2] if state.plan and state.plan[0][:2] == self._last_command else tick
+        if state.phase == "done":
+            return FOREVER
+        # Measuring: the target beacon's count cannot reach K before this many more inboxes.
+        acc = state.accumulators[BEACON_ROLES[state.target]]
+        missing = self.spec.agent.packets_per_source - int(acc.count.min())
+        per_tick = max(1, math.ceil(self.spec.beacons.packet_rate_hz * self.spec.dt_s - 1e-9))
+        return tick + max(1, math.ceil(missing / per_tick)) - 1
+    def _membership(self, lost: tuple[str, ...]) -> tuple[tuple[str, str], ...]:
+        """Update the roster; on a lost beacon, run the election (module docstring)."""
+        events = []
+        self.live_agents.difference_update(lost)
+        for role, holder in list(self.live_beacons.items()):
+            if holder not in lost:
+                continue
+            del self.live_beacons[role]
+            events.append(("beacon-lost", f"{self.spec.id} saw beacon {role} ({holder}) leave"))
+            # Readings of the lost beacon (and any fix in progress) are void.
+            self.state.accumulators = {r: Accumulator.empty(self.layout.size) for r in BEACON_ROLES}
+            self.state.target = 0
+            if not self._needs_coordinates:
+                self.state.frame_lost = role
+                events.append(("frame-lost", f"{self.spec.id}: robot-only localization cannot keep the frame without {role}"))
+                continue
+            # An agent that already stands in for a beacon cannot take a second role.
+            candidates = self.live_agents - set(self.live_beacons.values())
+            elected = min(candidates) if candidates else None
+            self.live_beacons[role] = elected
+            if elected is None:
+                events.append(("failover-failed", f"{self.spec.id}: no agent is left to take beacon {role}"))
+            elif elected == self.spec.id:
+                events.append(self._take_role(role))
+        return tuple(events)
+
+    def _take_role(self, role: str) -> tuple[str, str]:
+        # Where it stands now, roughly: its last fix carried forward by odometry since.
+        if self.state.dead_reckoning is None:
+            return ("failover-failed", f"{self.spec.id} was elected beacon {role} but has no fix to start from")
+        spec = dataclasses.replace(self.spec, role=f"beacon-{role}", channel=self.spec.beacon_channels[role])
+        self.successor = BeaconProgram(spec, prior=self.state.dead_reckoning.copy())
+        self.state.phase, self.state.plan = "done", []
+        return ("role-change", f"{self.spec.id} became beacon {role}")
+
+    def _collect(self, inbox: Inbox) -> None:
+        role = BEACON_ROLES[self.state.target]
+        if inbox.channel != self.spec.beacon_channels[role]:
+            return
+        if self._needs_coordinates and role not in inbox.coordinates:
+            return  # the beacons are still surveying: these packets cannot be used yet
+        acc = self.state.accumulators[role]
+        self.state.rejected_readings += acc.add(runs_of(inbox, role))
+        if role in inbox.coordinates:
+            acc.coordinates = inbox.coordinates[role]
+
+    def _fix(self, tick: int) -> PublishedFix:
+        state = self.state
+        measurement = Measurement(
+            layout=self.layout,
+            model=self.model,
+            observations={r: state.accumulators[r].observation() for r in BEACON_ROLES},
+            min_packets=self.spec.agent.packets_per_source,
+        )
+        fix = self.estimator(measurement, planar=self.spec.agent.planar)
+        reply = PublishedFix(self.spec.id, tick, state.fixes, fix)
+        state.fixes += 1
+        state.last_fix = fix
+        if fix.ok:
+            state.dead_reckoning = np.array([*fix.position, fix.heading], dtype=float)
+        state.accumulators = {r: Accumulator.empty(self.layout.size) for r in BEACON_ROLES}
+        state.target = 0
+        if state.fixes >= self.spec.agent.fixes:
+            state.phase = "done"
+        else:
+            state.plan = self._plan_motion(fix, state.fixes)
+            state.phase = "move" if state.plan else "measure"
+        return reply
+
+    def _plan_motion(self, fix: Fix, fix_index: int) -> list[tuple[float, float, int]]:
+        """Segments ``(v, omega, ticks)`` to drive after fix number ``fix_index``."""
+        motion, dt = self.spec.agent.motion, self.spec.dt_s
+        if motion.mode == "static":
+            return []
+        if motion.mode == "line":
+            if fix_index % motion.fixes_per_stop:
+                return []
+            return _segments(0.0, motion.step_m, motion, dt)
+        u = self._motion.uniform(self._key, fix_index, np.arange(3))
+        if fix.ok:
+            xmin, ymin, xmax, ymax = motion.arena
+            target = np.array([xmin + u[0] * (xmax - xmin), ymin + u[1] * (ymax - ymin)])
+            delta = target - fix.position[:2]
+            turn = math.remainder(math.atan2(delta[1], delta[0]) - fix.heading, 2 * math.pi)
+            distance = min(float(np.hypot(*delta)), motion.max_step_m)
+        else:  # lost: a random turn and a short hop, then try again
+            turn, distance = (u[0] * 2 - 1) * math.pi, 0.5 * u[1]
+        return _segments(turn, distance, motion, dt)
+
+    def _next_command(self) -> tuple[float, float]:
+        plan = self.state.plan
+        v, omega, ticks = plan[0]
+        if ticks == 1:
+            plan.pop(0)
+        else:
+            plan[0] = (v, omega, ticks - 1)
+        if not plan:
+            self.state.phase = "measure"
+        self._last_command = (v, omega)
+        return (v, omega)
+
+    def _chatter_bursts(self, tick: int) -> tuple[Burst, ...]:
+        chatter = self.spec.chatter
+        if not chatter.enabled or chatter.rate_hz == 0.0:
+            return ()
+        u = self._chatter.uniform(self._key, tick, np.arange(3))
+        if u[0] >= chatter.rate_hz * self.spec.dt_s:
+            return ()
+        channels = chatter.channels or self.spec.channels
+        channel = channels[min(int(u[1] * len(channels)), len(channels) - 1)]
+        slot = min(int(u[2] * self.spec.slots_per_tick), self.spec.slots_per_tick - 1)
+        return (Burst(channel, (slot,), "chatter"),)
+
+
+def _segments(turn: float, distance: float, motion, dt: float) -> list[tuple[float, float, int]]:
+    """Turn in place by ``turn`` rad, then drive ``distance`` m, in whole ticks at or below the
+    configured rates (the last tick is not shortened: the rate is lowered to fit)."""
+    plan = []
+    if abs(turn) > 0.0:
+        n = max(1, math.ceil(abs(turn) / (motion.turn_rate_rps * dt)))
+        plan.append((0.0, turn / (n * dt), n))
+    if distance > 0.0:
+        n = max(1, math.ceil(distance / (motion.speed_mps * dt)))
+        plan.append((distance / (n * dt), 0.0, n))
+    return plan

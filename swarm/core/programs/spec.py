@@ -1,0 +1,37 @@
+"""What a robot is told about its scenario, and the program for its role."""
+
+from __future__ import annotations
+
+from swarm.core.messages import RobotSpec
+from swarm.core.programs.agent import AgentProgram
+from swarm.core.programs.beacon import BeaconProgram
+from swarm.core.scenario import BEACON_ROLE_NAMES, Scenario
+
+
+def robot_spec(scenario: Scenario, robot_id: str) -> RobotSpec:
+    """What robot ``robot_id`` is told about ``scenario`` (no positions of anyone)."""
+    robot = scenario.robot(robot_id)
+    layout = scenario.layout_of(robot)
+    return RobotSpec(
+        id=robot.id,
+        role=robot.role,
+        receiver_names=layout.names,
+        receiver_positions=tuple(tuple(float(v) for v in p) for p in layout.positions),
+        seed=scenario.seed,
+        dt_s=scenario.dt_s,
+        slots_per_tick=scenario.slots_per_tick,
+        channels=scenario.channels,
+        beacon_channels=scenario.beacon_channels,
+        beacon_ids={r.role[-1]: r.id for r in scenario.robots if r.role in BEACON_ROLE_NAMES},
+        agents=tuple(r.id for r in scenario.robots if r.role == "agent"),
+        radio=scenario.radio,
+        beacons=scenario.beacons,
+        agent=scenario.agent,
+        chatter=scenario.chatter,
+        channel=robot.channel,
+    )
+
+
+def make_program(spec: RobotSpec) -> BeaconProgram | AgentProgram:
+    """The program for a robot's role."""
+    return BeaconProgram(spec) if spec.role in BEACON_ROLE_NAMES else AgentProgram(spec)
