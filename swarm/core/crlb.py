@@ -130,27 +130,37 @@ def crlb(
         # A receiver on a beacon reads infinite power: the information would be infinite.
         raise ValueError("a receiver sits on a beacon: the bound is undefined there")
     info_per_range = _range_information(model, d_true, packets, data).ravel()
-
     if setting == "known-beacons":
-        gb = frame.to_global(beacons)
-        p0 = frame.to_global(pose[:3])
-        h0 = float(frame.heading_to_global(pose[3]))
-        rx_local = layout.positions
-
-        def ranges(theta):
-            p = p0.copy()
-            p[:dims] = theta[:dims]
-            q = p + rx_local @ rotation_z(theta[-1]).T
-            return np.linalg.norm(q[:, None, :] - gb[None, :, :], axis=-1)
-
-        theta0 = np.concatenate([p0[:dims], [h0]])
-        jac = _jacobian(ranges, theta0)
-        information = (jac * info_per_range[:, None]).T @ jac
-        return Bound(np.linalg.inv(information), setting)
-
+        return Bound(_known_beacons_bound(beacons, pose, layout, frame, info_per_range, dims), setting)
     if setting != "robot-only":
         raise ValueError(f"unknown setting {setting!r}")
-    # Unknowns: robocentric (x, y[, z]) of each beacon; heights known when planar.
+    return Bound(_robot_only_bound(beacons, pose, layout, info_per_range, dims), setting)
+
+
+def _known_beacons_bound(beacons, pose, layout: Layout, frame, info_per_range: np.ndarray, dims: int) -> np.ndarray:
+    """``(J^T W J)^-1`` over the global ``(x, y[, z], heading)``: the ranges ``|p + R(h) l_i -
+    b_j|`` from the beacons' known global coordinates ``b_j``."""
+    gb = frame.to_global(beacons)
+    p0 = frame.to_global(pose[:3])
+    h0 = float(frame.heading_to_global(pose[3]))
+    rx_local = layout.positions
+
+    def ranges(theta):
+        p = p0.copy()
+        p[:dims] = theta[:dims]
+        q = p + rx_local @ rotation_z(theta[-1]).T
+        return np.linalg.norm(q[:, None, :] - gb[None, :, :], axis=-1)
+
+    theta0 = np.concatenate([p0[:dims], [h0]])
+    jac = _jacobian(ranges, theta0)
+    information = (jac * info_per_range[:, None]).T @ jac
+    return np.linalg.inv(information)
+
+
+def _robot_only_bound(beacons, pose, layout: Layout, info_per_range: np.ndarray, dims: int) -> np.ndarray:
+    """``G (J^T W J)^-1 G^T``: the bound on the beacons' robocentric ``(x, y[, z])`` (the
+    unknowns; heights known when planar), carried to the global pose by the Jacobian ``G`` of
+    the frame the beacons define."""
     robocentric = (beacons - pose[:3]) @ rotation_z(pose[3])  # R^T (b - p) for each beacon
     rx_local = layout.positions
 
@@ -175,7 +185,7 @@ def crlb(
     jac = _jacobian(ranges, theta0)
     information = (jac * info_per_range[:, None]).T @ jac
     g = _jacobian(global_pose, theta0)
-    return Bound(g @ np.linalg.inv(information) @ g.T, setting)
+    return g @ np.linalg.inv(information) @ g.T
 
 
 __all__ = ["Bound", "LogDistanceModel", "Setting", "WebotsModel", "crlb"]

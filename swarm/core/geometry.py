@@ -1,6 +1,6 @@
 """Robot geometry: receiver layouts, planar poses and the beacons' global frame.
 
-Conventions (DESIGN.md section 2): the robot frame is right-handed with x forward, y left and
+Conventions: the robot frame is right-handed with x forward, y left and
 z up, its origin at the robot centre, where the transceiver (receiver ``C``) sits. A pose is
 ``(x, y, z, heading)`` in metres and radians; robots only turn about the vertical axis.
 
@@ -206,7 +206,7 @@ COLLINEAR_TOLERANCE = 1e-9
 def beacon_frame(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> Frame:
     """Build the global frame from beacon positions in any parent frame.
 
-    With ``u = b - a`` and ``v = c - a`` (DESIGN.md section 2)::
+    With ``u = b - a`` and ``v = c - a``::
 
         z_hat = unit(u x v),  y_hat = unit(z_hat x u),  x_hat = y_hat x z_hat
 

@@ -1,13 +1,13 @@
 """Counter-based random streams.
 
-Every random number in a run is a pure function of a key: ``(seed, stream, *counters)``, for
+Every random number in a run is a pure function of its counter words: ``(seed, stream, *counters)``, for
 example ``(seed, "rssi", sender, receiver robot, receiver index, tick, slot)``. Nothing is drawn
 from a stateful generator, so the numbers do not depend on the order packets are processed in,
 on process scheduling, or on which other robots exist. This is what lets the batch simulator
 and the distributed runtime produce bit-identical readings.
 
 The hash is SplitMix64's finalizer (Steele, Lea & Flood, "Fast splittable pseudorandom number
-generators", OOPSLA 2014) chained over the key words; it is vectorized with numpy ``uint64``
+generators", OOPSLA 2014) chained over the counter words; it is vectorized with numpy ``uint64``
 arithmetic, which wraps modulo 2**64 as the algorithm requires.
 """
 
@@ -33,7 +33,7 @@ _MASK64 = (1 << 64) - 1
 
 
 def name_word(name: str) -> int:
-    """A stable 64-bit key for a name (robot id, stream name); unlike ``hash()``, never salted."""
+    """A stable 64-bit counter word for a name (robot id, stream name); unlike ``hash()``, never salted."""
     return int.from_bytes(blake2b(name.encode(), digest_size=8).digest(), "little")
 
 
@@ -45,7 +45,7 @@ def _mix(z: np.ndarray) -> np.ndarray:
 
 
 def hash_words(*words: int | np.ndarray, state: np.ndarray | None = None) -> np.ndarray:
-    """Hash broadcast integer key words into uniformly distributed ``uint64`` values.
+    """Hash broadcast integer counter words into uniformly distributed ``uint64`` values.
 
     Every word is taken modulo 2**64, Python ints and integer arrays alike (``-1`` is
     ``2**64 - 1``). ``state`` is the hash of the words before these (``hash_words(a, b, c)``
@@ -61,12 +61,12 @@ def hash_words(*words: int | np.ndarray, state: np.ndarray | None = None) -> np.
 
 
 def uniform(*words: int | np.ndarray, state: np.ndarray | None = None) -> np.ndarray:
-    """Uniform floats in [0, 1), one per broadcast key."""
+    """Uniform floats in [0, 1), one per broadcast set of counter words."""
     return (hash_words(*words, state=state) >> _S11).astype(np.float64) * _TWO_POW_M53
 
 
 def normal(*words: int | np.ndarray, state: np.ndarray | None = None) -> np.ndarray:
-    """Standard normal floats, one per broadcast key (Box-Muller on two derived uniforms)."""
+    """Standard normal floats, one per broadcast set of counter words (Box-Muller on two derived uniforms)."""
     h = hash_words(*words, state=state)
     h2 = _mix(h + _GAMMA)
     u1 = ((h >> _S11).astype(np.float64) + _ONE) * _TWO_POW_M53  # (0, 1]: log is finite
@@ -80,19 +80,19 @@ class Stream:
     __slots__ = ("_state",)
 
     def __init__(self, seed: int, name: str) -> None:
-        # The key (seed, name, *counters) always starts with these two words: hash them once.
+        # The counter words (seed, name, *counters) always start with these two words: hash them once.
         self._state = hash_words(int(seed), name_word(name))
 
     def state(self, *counters: int | np.ndarray) -> np.ndarray:
-        """The hash of this stream's key up to ``counters``, to continue with the module's
+        """The hash of this stream's counter words up to ``counters``, to continue with the module's
         functions: ``normal(*more, state=s.state(*counters)) == s.normal(*counters, *more)``.
         Lets a caller hash counters that never change once."""
         return hash_words(*counters, state=self._state.copy())  # never the stream's own array
 
     def uniform(self, *counters: int | np.ndarray) -> np.ndarray:
-        """Uniform [0, 1) draws keyed by ``counters``."""
+        """Uniform [0, 1) draws of the counter words ``counters``."""
         return uniform(*counters, state=self._state)
 
     def normal(self, *counters: int | np.ndarray) -> np.ndarray:
-        """Standard normal draws keyed by ``counters``."""
+        """Standard normal draws of the counter words ``counters``."""
         return normal(*counters, state=self._state)

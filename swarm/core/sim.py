@@ -37,7 +37,7 @@ def run_batch(scenario: Scenario) -> BatchResult:
     inboxes = world.initial_inboxes()
     records: list[FixRecord] = []
     events: list[dict] = []
-    standing: dict[str, Reply] = {}  # commitments (Reply.until) the medium would rely on
+    committed: dict[str, Reply] = {}  # each robot's commitment (Reply.until), as the medium relies on it
     for tick in range(scenario.max_ticks):
         membership_changed = False
         for fault in (f for f in faults if f.tick == tick and f.target in programs):
@@ -49,17 +49,17 @@ def run_batch(scenario: Scenario) -> BatchResult:
         replies = {}
         for rid, program in programs.items():
             step = program.step(inboxes[rid])
-            promise = standing.get(rid)
+            promise = committed.get(rid)
             if promise is not None and promise.committed_until >= tick and not step.reply.acts_as(promise):
                 raise RuntimeError(f"{rid} broke its commitment of tick {promise.tick} (until {promise.until}) at {tick}")
             if promise is None or promise.committed_until < tick:
-                standing[rid] = step.reply
-            replies[rid] = standing[rid]  # as the medium: in a committed tick, the standing reply
+                committed[rid] = step.reply
+            replies[rid] = committed[rid]  # as the medium: in a committed tick, the committed reply
             if step.pose is not None:
                 records.append(score(step.pose, truth[world.index[rid]], scenario.dt_s))
             events.extend({"tick": tick, "kind": kind, "robot": rid, "text": text} for kind, text in step.events)
         if membership_changed:
-            standing.clear()  # as in the medium: a change of membership cancels every commitment
+            committed.clear()  # as in the medium: a change of membership cancels every commitment
         if all(p.done for p in programs.values() if isinstance(p, AgentProgram)):
             return BatchResult(records, tick + 1, True, events)
         inboxes = world.step(replies)

@@ -1,10 +1,10 @@
 """Beacon mutual survey: from the beacons' ranges to each other, their global coordinates.
 
-Standing still, each beacon averages many packets of the other two at its centre receiver, so
+Never moving, each beacon averages many packets of the other two at its centre receiver, so
 its ranges to them are far more precise than any mobile robot's (relative std
 ``sigma / (2 sqrt(K))``: 0.1 % at sigma 0.1, K = 2000). Every beacon shares its two ranges; each
-side is then the mean of its two measurements, and the frame of DESIGN.md section 2 places the
-beacons at
+side is then the mean of its two measurements, and the global frame (A the origin, B on +x,
+C in the xy-plane on the +y side: :func:`swarm.core.geometry.beacon_frame`) places the beacons at
 
     A = (0, 0, 0),   B = (|AB|, 0, 0),   C = (x_C, y_C, 0),
     x_C = (|AB|^2 + |AC|^2 - |BC|^2) / (2 |AB|),   y_C = +sqrt(|AC|^2 - x_C^2)

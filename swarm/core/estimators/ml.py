@@ -47,7 +47,7 @@ beacons, by central differences. It is the mean-square-error matrix about the tr
 first-order ``G Sigma G^T`` alone (the Cramer-Rao bound's form) is overconfident here: the
 frame's rotation error swings the fix along a circle about beacon A, and the circle's sagitta is
 larger than the first-order error across it (a mean NEES of ~14 instead of 3 at sigma = 0.1;
-~3.1 with the second-order terms, see ``tests/unit/test_ml_estimator.py``).
+~3.1 with the second-order terms, see ``tests/unit/core/estimators/test_ml.py``).
 
 Planar (default, ground robots)
 -------------------------------
@@ -100,7 +100,7 @@ origin, B on +x) depends on A and B only, C fixing the sign of ``y``: with the r
 Ranges are known to centimetres, bearings across the receivers' 0.4 m span only to ~0.2 rad
 at 6 m (sigma = 0.2), so far from A and B, where ``Delta`` is a few of its standard deviations,
 the fix is strongly nonlinear in ``Delta`` and the first-order bound ``G I^-1 G^T`` is loose:
-in one of the benchmark's worst fixes at sigma = 0.2 (``tests/unit/test_ml_estimator.py``),
+in one of the benchmark's worst fixes at sigma = 0.2 (``tests/unit/core/estimators/test_ml.py``),
 bearing errors of +1.3 and -1.9 sd shrink ``|Delta|`` from 0.68 to 0.12 rad and ``|AB|`` from
 4.0 to 2.0 m, and move the fix by 3.1 m where the bound is 0.25 m (its covariance: 4.2 m).
 These are maximum-likelihood fixes, not search failures; a second-order bias correction
@@ -463,7 +463,28 @@ def fit_sources(
 
     params, cost, converged, iterations = _levenberg_marquardt(mode, receivers, ranges, counts, model, start, heights, centre)
 
-    # Restart the fits whose cost no correct fit would reach (or that failed) from a ring.
+    restarted = _restart_from_ring(mode, receivers, ranges, counts, model, heights, centre, params, cost, converged)
+    if mode == "squared":
+        _onto_plane(receivers, ranges, counts, model, centre, params, cost, converged)
+
+    position, covariance = _positions_and_covariance(mode, receivers, params, counts, model, heights, centre)
+    finite = np.all(np.isfinite(position), axis=1) & np.all(np.isfinite(covariance), axis=(1, 2))
+    return SourceFit(
+        params=params,
+        position=position,
+        covariance=covariance,
+        cost=cost,
+        converged=converged & finite,
+        iterations=iterations,
+        restarted=restarted,
+    )
+
+
+def _restart_from_ring(mode, receivers, ranges, counts, model, heights, centre, params, cost, converged) -> np.ndarray:
+    """Restart the fits whose cost no correct fit would reach (or that failed) from the best
+    points of a ring of bearings, keeping the better minimum (``params``, ``cost`` and
+    ``converged`` are updated in place); returns which fits were restarted."""
+    n_par = params.shape[1]
     threshold = chi2_quantile(receivers.shape[0] - n_par, RESTART_Z)
     restarted = ~converged | ~(cost <= threshold)
     if np.any(restarted):
@@ -477,35 +498,26 @@ def fit_sources(
         for k, row in enumerate(rows):
             if ok2[k] and (not converged[row] or c2[k] < cost[row]):
                 params[row], cost[row], converged[row] = p2[k], c2[k], True
+    return restarted
 
-    if mode == "squared":
-        # u >= 0: an in-plane source's u is rounding error; a negative u's constrained optimum
-        # lies on u = 0, i.e. the planar fit at height z0.
-        rho = np.abs(params[:, 0])
-        aperture = max(float(np.max(np.linalg.norm(receivers[:, :2] - centre[:2], axis=1))), 1e-300)
-        zero_below = RADICAND_TOLERANCE * np.square(rho) * (1.0 + rho / aperture)
-        on_plane = converged & (params[:, 2] <= zero_below)
-        if np.any(on_plane):
-            idx = np.flatnonzero(on_plane)
-            flat_start = np.column_stack([np.sqrt(np.maximum(np.square(params[idx, 0]) - params[idx, 2], 0.0)), params[idx, 1]])
-            p_plane, c_plane, ok_plane, _ = _levenberg_marquardt(
-                "planar", receivers, ranges[idx], counts[idx], model, flat_start, np.full(len(idx), z0), centre
-            )
-            params[idx, 0], params[idx, 1], params[idx, 2] = np.abs(p_plane[:, 0]), p_plane[:, 1], 0.0
-            cost[idx] = c_plane
-            converged[idx] &= ok_plane
 
-    position, covariance = _positions_and_covariance(mode, receivers, params, counts, model, heights, centre)
-    finite = np.all(np.isfinite(position), axis=1) & np.all(np.isfinite(covariance), axis=(1, 2))
-    return SourceFit(
-        params=params,
-        position=position,
-        covariance=covariance,
-        cost=cost,
-        converged=converged & finite,
-        iterations=iterations,
-        restarted=restarted,
-    )
+def _onto_plane(receivers, ranges, counts, model, centre, params, cost, converged) -> None:
+    """``squared`` fits with ``u >= 0``, in place: an in-plane source's ``u`` is rounding error;
+    a negative ``u``'s constrained optimum lies on ``u = 0``, i.e. the planar fit at height z0."""
+    z0 = float(centre[2])
+    rho = np.abs(params[:, 0])
+    aperture = max(float(np.max(np.linalg.norm(receivers[:, :2] - centre[:2], axis=1))), 1e-300)
+    zero_below = RADICAND_TOLERANCE * np.square(rho) * (1.0 + rho / aperture)
+    on_plane = converged & (params[:, 2] <= zero_below)
+    if np.any(on_plane):
+        idx = np.flatnonzero(on_plane)
+        flat_start = np.column_stack([np.sqrt(np.maximum(np.square(params[idx, 0]) - params[idx, 2], 0.0)), params[idx, 1]])
+        p_plane, c_plane, ok_plane, _ = _levenberg_marquardt(
+            "planar", receivers, ranges[idx], counts[idx], model, flat_start, np.full(len(idx), z0), centre
+        )
+        params[idx, 0], params[idx, 1], params[idx, 2] = np.abs(p_plane[:, 0]), p_plane[:, 1], 0.0
+        cost[idx] = c_plane
+        converged[idx] &= ok_plane
 
 
 def _positions_and_covariance(mode, receivers, params, counts, model, heights, centre):
@@ -544,9 +556,9 @@ def _positions_and_covariance(mode, receivers, params, counts, model, heights, c
 def frame_pose(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     """Global ``(x, y, z, heading)`` of the robot from robocentric beacons, vectorized.
 
-    The same equations as :func:`swarm.core.geometry.beacon_frame` (DESIGN.md section 2) over
-    arrays of shape (..., 3): ``z_hat = unit((b - a) x (c - a))``, ``y_hat = unit(z_hat x
-    (b - a))``, ``x_hat = y_hat x z_hat``; position ``(-a . x_hat, -a . y_hat, -a . z_hat)``
+    The same equations as :func:`swarm.core.geometry.beacon_frame` over arrays of shape
+    (..., 3): ``z_hat = unit((b - a) x (c - a))``, ``y_hat = unit(z_hat x (b - a))``,
+    ``x_hat = y_hat x z_hat``; position ``(-a . x_hat, -a . y_hat, -a . z_hat)``
     (metres) and heading ``atan2(y_hat_x, x_hat_x)`` (radians, the azimuth of the robot's
     forward axis ``R e_x``). Degenerate inputs give NaN here; callers check the frame first.
     """
@@ -649,6 +661,19 @@ def pose_covariance(
     """
     beacons = np.asarray(beacons, dtype=float)
     centre = np.zeros(3) if centre is None else np.asarray(centre, dtype=float)
+    q0, sigma = _curvilinear_covariance(beacons, covariances, free, centre)
+    g, hess = _frame_map_derivatives(q0, beacons, free, centre, second_order)
+    cov = g @ sigma @ g.T
+    if second_order:
+        hs = np.einsum("kij,jl->kil", hess, sigma)
+        bias = 0.5 * np.einsum("kii->k", hs)
+        cov = cov + 0.5 * np.einsum("kij,lji->kl", hs, hs) + np.outer(bias, bias)
+    return 0.5 * (cov + cov.T)
+
+
+def _curvilinear_covariance(beacons: np.ndarray, covariances: np.ndarray, free: tuple[int, ...], centre: np.ndarray):
+    """The beacons in curvilinear coordinates about ``centre``, ``q0`` (3, n_free), and their
+    joint covariance ``Sigma_q = T Sigma_s T^T`` (3 n_free, 3 n_free), block diagonal."""
     n_free = len(free)
     q0 = np.zeros((3, n_free))
     sigma = np.zeros((3 * n_free, 3 * n_free))
@@ -656,6 +681,15 @@ def pose_covariance(
         q0[j], t = _to_curvilinear(beacons[j], centre, free)
         block = slice(j * n_free, (j + 1) * n_free)
         sigma[block, block] = t @ covariances[j][np.ix_(free, free)] @ t.T
+    return q0, sigma
+
+
+def _frame_map_derivatives(q0: np.ndarray, beacons: np.ndarray, free: tuple[int, ...], centre: np.ndarray,
+                           second_order: bool) -> tuple[np.ndarray, np.ndarray]:
+    """``G = df/dq`` (4, n) and ``H_k = d^2 f_k / dq^2`` (4, n, n, zero unless ``second_order``)
+    of the frame map ``f`` at ``q0`` by central differences: ``JACOBIAN_STEP`` radians for
+    angles, times ``max(1, rho)`` metres for ranges; the heading unwrapped about ``f(q0)``."""
+    n_free = q0.shape[1]
     n = 3 * n_free
     flat0 = q0.ravel()
     steps = JACOBIAN_STEP * np.where(np.arange(n) % n_free == 0, np.maximum(1.0, np.abs(flat0)), 1.0)
@@ -680,12 +714,7 @@ def pose_covariance(
     for m, (i, k) in enumerate(pairs):
         pp, pm, mp, mm = f[1 + 2 * n + 4 * m : 5 + 2 * n + 4 * m]
         hess[:, i, k] = hess[:, k, i] = (pp - pm - mp + mm) / (4.0 * steps[i] * steps[k])
-    cov = g @ sigma @ g.T
-    if second_order:
-        hs = np.einsum("kij,jl->kil", hess, sigma)
-        bias = 0.5 * np.einsum("kii->k", hs)
-        cov = cov + 0.5 * np.einsum("kij,lji->kl", hs, hs) + np.outer(bias, bias)
-    return 0.5 * (cov + cov.T)
+    return g, hess
 
 
 # --- the estimator -----------------------------------------------------------------------------

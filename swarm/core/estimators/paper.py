@@ -3,7 +3,8 @@
 For the centre receiver C at the origin and a perimeter receiver at ``l``, the ranges satisfy
 ``d_l^2 = |s - l|^2 = d_C^2 - 2 l.s + |l|^2``, hence ``l . s = (d_C^2 - d_l^2 + |l|^2) / 2``.
 A group is two perimeter receivers not collinear with C; its 2 x 2 system gives ``(x, y)`` of
-the source ``s``. For the paper's receivers this is exactly DESIGN.md section 2::
+the source ``s``. For the paper's receivers at ``r`` along the robot's axes (F ahead, L left, B behind, R right)
+these are::
 
     F (r,0,0):  x =  (d_C^2 - d_F^2 + r^2) / (2r)      B (-r,0,0): x = -(d_C^2 - d_B^2 + r^2) / (2r)
     L (0,r,0):  y =  (d_C^2 - d_L^2 + r^2) / (2r)      R (0,-r,0): y = -(d_C^2 - d_R^2 + r^2) / (2r)

@@ -2,7 +2,7 @@
 
 ``program.step(inbox) -> (reply, fix_or_None)``. The batch simulator calls it in a loop; the
 robot process calls it on each Inbox that arrives over Zenoh. Nothing here reads a clock, a
-global or a socket, and every random choice comes from a counter-based stream keyed by the
+global or a socket, and every random choice comes from a counter-based stream whose counter words are the
 robot and the tick, so the same inboxes give the same replies and fixes anywhere.
 
 Agent protocol (the paper's): stand still; for each beacon A, B, C in turn tune the radio to its

@@ -37,8 +37,8 @@ class Transmissions:
     """All packets on air during one tick, one row per packet.
 
     ``sender`` indexes the robots of the :class:`Receivers` passed alongside (or -1 for an
-    emitter that is no robot); ``sender_key`` is the stable 64-bit key of the sender's id that
-    keys the noise streams; ``slot`` is the packet's time slot within the tick: packets overlap
+    emitter that is no robot); ``sender_word`` is the stable 64-bit word of the sender's id that
+    starts the noise streams' counter words; ``slot`` is the packet's time slot within the tick: packets overlap
     in time exactly when they share a slot.
     """
 
@@ -47,7 +47,7 @@ class Transmissions:
     slot: np.ndarray  # (T,) int
     power: np.ndarray  # (T,) relative transmit power (linear factor)
     sender: np.ndarray  # (T,) int
-    sender_key: np.ndarray  # (T,) uint64
+    sender_word: np.ndarray  # (T,) uint64
 
 
 @dataclass(frozen=True)
@@ -57,12 +57,12 @@ class Receivers:
     ``owner`` gives the robot index of each receiver row and ``index`` its position in that
     robot's layout; ``channel`` is the channel each robot is tuned to (-1: radio off).
 
-    ``link_state``, optional, (N, N), is ``rssi.state(robot_key[s], robot_key[r])`` for every
+    ``link_state``, optional, (N, N), is ``rssi.state(robot_word[s], robot_word[r])`` for every
     sender robot ``s`` and receiving robot ``r``, made from the ``rssi`` stream passed to
-    :func:`receive` with these receivers: the first two words of every packet's noise key,
+    :func:`receive` with these receivers: the first two words of every packet's noise counter words,
     which never change for a fixed set of robots, hashed once instead of every tick. It is used
-    only when every packet's sender is one of these robots, whose ``robot_key`` must then be
-    the packet's ``sender_key`` (as :class:`~swarm.core.world.World` builds them).
+    only when every packet's sender is one of these robots, whose ``robot_word`` must then be
+    the packet's ``sender_word`` (as :class:`~swarm.core.world.World` builds them).
     """
 
     position: np.ndarray  # (Q, 3) metres
@@ -70,7 +70,7 @@ class Receivers:
     index: np.ndarray  # (Q,) int receiver index within the robot's layout
     centre: np.ndarray  # (N, 3) each robot's centre
     channel: np.ndarray  # (N,) int
-    robot_key: np.ndarray  # (N,) uint64
+    robot_word: np.ndarray  # (N,) uint64
     link_state: np.ndarray | None = None  # (N, N) uint64
 
 

@@ -16,7 +16,7 @@ class DeliveryPlanner:
     """Delivery plans for one set of packets on air while robots tune in and out.
 
     A reusable plan is made of each listening robot's share, pair after pair: the packets on
-    its channel but its own, with its readings' rows and noise keys. A share depends on the
+    its channel but its own, with its readings' rows and noise counter words. A share depends on the
     robot and its channel alone, so the planner keeps every share it makes, and a plan makes
     only those of robots tuned to a channel for the first time: agents that listen to the
     beacons in turn find theirs made. Its first plan is made whole and shared out only when a

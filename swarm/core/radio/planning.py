@@ -14,13 +14,13 @@ from swarm.core.rng import Stream, hash_words, normal
 
 @dataclass(frozen=True)
 class DeliveryPlan:
-    """Who receives which packet during one tick, and each reading's noise key: the part of
+    """Who receives which packet during one tick, and each reading's noise counter words: the part of
     :func:`receive` that needs no power computed, made by :func:`plan_deliveries`.
 
     ``robot``, ``packet`` and ``offset`` are the delivered pairs as in :class:`Deliveries`
     (before the SIR threshold, which needs the powers). One entry per reading follows, pair
     after pair: ``entry_pair``, ``entry_row`` (receiver row), ``entry_packet`` and
-    ``entry_slot`` (the packet's slot), and ``noise_state``, the reading's noise key
+    ``entry_slot`` (the packet's slot), and ``noise_state``, the reading's noise counter words
     ``(sender, robot, receiver index)`` hashed into the ``rssi`` stream, to continue with
     ``(tick, slot)``. ``isolated``: no packet can add power to another's reading (no adjacent
     leak, no two packets in one slot on one channel); otherwise ``coupling`` (robots x packets)
@@ -51,14 +51,14 @@ class DeliveryPlan:
     def noise(self, first_tick: int, ticks: int = 1) -> np.ndarray:
         """The readings' standard normal noise draws at ``ticks`` consecutive ticks from
         ``first_tick``, (ticks, E): row ``k`` is ``rssi.normal(sender, robot, index,
-        first_tick + k, slot)`` per entry. Each draw depends on its own key alone, so a block
+        first_tick + k, slot)`` per entry. Each draw depends on its own counter words alone, so a block
         drawn at once holds the bits of its rows drawn one tick at a time."""
         tick = np.arange(first_tick, first_tick + ticks)[:, None]
         return normal(tick, self.entry_slot[None, :], state=self.noise_state[None, :])
 
 
 def plan_deliveries(channels: Channels, tx: Transmissions, rx: Receivers, tick: int, rssi: Stream, loss: Stream) -> DeliveryPlan:
-    """Which robot receives which packet at which receivers, and the readings' noise keys
+    """Which robot receives which packet at which receivers, and the readings' noise counter words
     (:class:`DeliveryPlan`); ``tick`` and the poses count only if packets can be lost at
     random or out of range."""
     n_tx = len(tx.channel)
@@ -75,7 +75,7 @@ def plan_deliveries(channels: Channels, tx: Transmissions, rx: Receivers, tick: 
     if channels.max_range_m < np.inf:  # an unlimited range needs no centre distances
         wanted &= pairwise_distances(rx.centre, tx.position) <= channels.max_range_m
     if channels.loss_probability > 0.0:
-        draws = loss.uniform(tx.sender_key[None, :], rx.robot_key[:, None], tick, tx.slot[None, :])
+        draws = loss.uniform(tx.sender_word[None, :], rx.robot_word[:, None], tick, tx.slot[None, :])
         wanted &= draws >= channels.loss_probability
     robot_idx, packet_idx = np.nonzero(wanted)
 
@@ -89,14 +89,14 @@ def plan_deliveries(channels: Channels, tx: Transmissions, rx: Receivers, tick: 
     entry_packet = packet_idx[entry_pair]
     entry_slot = tx.slot[entry_packet]
 
-    # The noise key (sender, robot, receiver index, tick, slot) up to the index: only the tick
+    # The noise counter words (sender, robot, receiver index, tick, slot) up to the index: only the tick
     # changes from one tick to the next.
     entry_robot = rx.owner[entry_row]
     if rx.link_state is not None and tx.sender.min() >= 0:  # every sender is one of the robots
         link = rx.link_state.take(tx.sender[entry_packet] * n_robots + entry_robot)
         noise_state = hash_words(rx.index[entry_row], state=link)
     else:
-        noise_state = rssi.state(tx.sender_key[entry_packet], rx.robot_key[entry_robot], rx.index[entry_row])
+        noise_state = rssi.state(tx.sender_word[entry_packet], rx.robot_word[entry_robot], rx.index[entry_row])
 
     pairs = (robot_idx, packet_idx, offset, per_pair, entry_pair, entry_row, entry_packet, entry_slot, noise_state)
     return plan_of_pairs(channels, tx, rx, pairs, reusable, (hears, delta))

@@ -38,7 +38,7 @@ def receive(
         reading   = model.measure(total, n),  n = rssi.normal(sender, robot, index, tick, slot)
 
     with ``coupling`` 1 on channel, ``adjacent_leak`` one channel away, else 0, and a robot's own
-    transmissions excluded. Noise is keyed by the link and the packet, never by array position,
+    transmissions excluded. Noise is drawn from counter words of the link and the packet, never by array position,
     and each slot total is summed in a canonical (ascending) order, so readings are bit-identical
     whatever the order of the rows and whichever unrelated robots exist.
 

@@ -73,9 +73,9 @@ class OnAir:
     order: list[int]
 
 
-def on_air(replies: tuple[Reply | None, ...], positions: np.ndarray, keys: np.ndarray, tx_power: dict[str, float]) -> OnAir:
+def on_air(replies: tuple[Reply | None, ...], positions: np.ndarray, words: np.ndarray, tx_power: dict[str, float]) -> OnAir:
     """Every packet the stepping robots' ``replies`` send, from ``positions`` (N, 3), with the
-    robots' noise words ``keys`` (N,) and each burst kind's transmit power (1.0 if unlisted)."""
+    robots' noise words ``words`` (N,) and each burst kind's transmit power (1.0 if unlisted)."""
     order = [i for i, reply in enumerate(replies) if reply is not None]
     sender, channel, slot, burst_of_packet, power = [], [], [], [], []
     bursts = 0
@@ -96,7 +96,7 @@ def on_air(replies: tuple[Reply | None, ...], positions: np.ndarray, keys: np.nd
         slot=slot_arr,
         power=np.array(power, dtype=float),
         sender=sender_arr,
-        sender_key=keys.take(sender_arr),
+        sender_word=words.take(sender_arr),
     )
     return OnAir(tx, burst_arr, order)
 

@@ -111,7 +111,7 @@ class Delivery:
 
     def _plan(self, sent: Transmitted, keys: AirKeys, poses: np.ndarray, tick: int) -> Planned:
         rx = Receivers(position=self.rx_position, owner=self.rx_owner, index=self.rx_index, centre=poses[:, :3],
-                       channel=np.array(keys.tuning, dtype=np.int64), robot_key=self.word, link_state=self.link_state)
+                       channel=np.array(keys.tuning, dtype=np.int64), robot_word=self.word, link_state=self.link_state)
         tx = sent.air.tx
         plan = sent.planner.plan(_from(tx, poses), rx, tick)
         involved = np.zeros(len(self.word), dtype=bool)
@@ -156,7 +156,7 @@ class Delivery:
 
 def _from(tx: Transmissions, poses: np.ndarray) -> Transmissions:
     """The packets ``tx`` sent from where their senders stand at ``poses``."""
-    return Transmissions(poses[:, :3].take(tx.sender, axis=0), tx.channel, tx.slot, tx.power, tx.sender, tx.sender_key)
+    return Transmissions(poses[:, :3].take(tx.sender, axis=0), tx.channel, tx.slot, tx.power, tx.sender, tx.sender_word)
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:

@@ -73,7 +73,7 @@ def test_far_in_plane_beacons_stay_in_plane(scene, kind):
 
 
 def test_paper_geometry_equations_with_fixed_numbers():
-    # DESIGN.md section 2 by hand: a source at (x, y, z) = (1.0, -0.5, 0.3) seen from r = 0.2.
+    # The closed form by hand (F, L, B, R at r along +x, +y, -x, -y): a source at (x, y, z) = (1.0, -0.5, 0.3) seen from r = 0.2.
     layout, r = enhanced_layout(0.2), 0.2
     source = np.array([1.0, -0.5, 0.3])
     d = np.linalg.norm(layout.positions - source, axis=1)

@@ -34,7 +34,7 @@ def transmissions(rows) -> Transmissions:
         slot=np.array(slot, dtype=np.int64),
         power=np.array(power, dtype=float),
         sender=np.array(sender, dtype=np.int64),
-        sender_key=np.array([name_word(n) for n in name], dtype=np.uint64),
+        sender_word=np.array([name_word(n) for n in name], dtype=np.uint64),
     )
 
 
@@ -54,7 +54,7 @@ def receivers(robots) -> Receivers:
         index=np.concatenate(index),
         centre=np.array(centre, dtype=float),
         channel=np.array(channel, dtype=np.int64),
-        robot_key=np.array(keys, dtype=np.uint64),
+        robot_word=np.array(keys, dtype=np.uint64),
     )
 
 
@@ -362,7 +362,7 @@ def test_link_states_hashed_once_give_the_same_noise(tick_data):
     rows = [(robots[i % len(robots)][0][:3], ch, slot, power, i % len(robots), robots[i % len(robots)][3])
             for i, (_, ch, slot, power, _, _) in enumerate(rows)]
     rx = receivers(robots)
-    linked = dataclasses.replace(rx, link_state=RSSI.state(rx.robot_key[:, None], rx.robot_key[None, :]))
+    linked = dataclasses.replace(rx, link_state=RSSI.state(rx.robot_word[:, None], rx.robot_word[None, :]))
     tx = transmissions(rows)
     assert deliveries_equal(receive(WebotsModel(), rules, tx, rx, tick, RSSI, LOSS), receive(WebotsModel(), rules, tx, linked, tick, RSSI, LOSS))
 
@@ -382,7 +382,7 @@ def test_a_reusable_plan_read_at_another_tick_and_other_poses_gives_that_ticks_r
     model = WebotsModel(sigma=0.2) if kind == "webots" else LogDistanceModel()
     rx = receivers(robots)
     if robots_send:
-        rx = dataclasses.replace(rx, link_state=RSSI.state(rx.robot_key[:, None], rx.robot_key[None, :]))
+        rx = dataclasses.replace(rx, link_state=RSSI.state(rx.robot_word[:, None], rx.robot_word[None, :]))
     plan = radio.plan_deliveries(rules, transmissions(rows), rx, tick, RSSI, LOSS)
     assert plan.reusable
 
@@ -399,7 +399,7 @@ def test_a_reusable_plan_read_at_another_tick_and_other_poses_gives_that_ticks_r
 @settings(max_examples=200)
 @given(busy_ticks(), st.sampled_from(["webots", "log"]), st.integers(1, 12))
 def test_powers_read_with_a_block_of_ticks_noise_give_each_ticks_own_readings_bit_for_bit(tick_data, kind, ticks):
-    # World reads a standing swarm's powers once, with the noise of every tick it drew ahead:
+    # World reads a still swarm's powers once, with the noise of every tick it drew ahead:
     # row k must be what reading the plan at tick + k alone gives, SIR losses included.
     rows, robots, rules, _, tick = tick_data
     rules = dataclasses.replace(rules, loss_probability=0.0)
@@ -439,7 +439,7 @@ def test_a_planner_gives_the_fresh_plan_bit_for_bit_as_robots_tune_in_and_out(ti
     if robots_send:  # robot senders, with the link states World hands over
         rows = [(robots[i % len(robots)][0][:3], ch, slot, power, i % len(robots), robots[i % len(robots)][3])
                 for i, (_, ch, slot, power, _, _) in enumerate(rows)]
-        rx = dataclasses.replace(rx, link_state=RSSI.state(rx.robot_key[:, None], rx.robot_key[None, :]))
+        rx = dataclasses.replace(rx, link_state=RSSI.state(rx.robot_word[:, None], rx.robot_word[None, :]))
     tx = transmissions(rows)
     planner = radio.DeliveryPlanner(rules, RSSI, LOSS)
     for tuning in tunings:

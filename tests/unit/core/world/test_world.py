@@ -148,7 +148,7 @@ def test_a_kept_delivery_plan_gives_the_readings_of_a_fresh_one_and_is_remade_on
     (load_scenario(overrides=["channels=[1, 2, 3, 4]"]), 4, False), (SCENARIO, 2, True),
 ], ids=["chatter-unheard", "chatter-in-r1s-slot-sums"])
 def test_powers_are_read_once_while_the_plans_robots_stand_still_and_again_once_one_moves(scenario, chatter_channel, heard):
-    # r1 listens to A, committed, standing still. Ticks 0-9: r2 drives with its radio off and
+    # r1 listens to A, committed, still. Ticks 0-9: r2 drives with its radio off and
     # sends nothing, so no reading depends on where it is: r1's powers are computed once and
     # read once, with the noise of all ten ticks. Ticks 10-19: r2 chatters as it drives, in
     # A's first slot; on a channel nobody hears (isolated packets) nothing changes, but next
@@ -186,7 +186,7 @@ def test_powers_are_read_once_while_the_plans_robots_stand_still_and_again_once_
         assert_same_inboxes(kept, fresh_world.step(reports_now), tick)
         assert [(source.sender, source.count) for source in kept["r1"].sources] == [("A", 10)]
     assert not np.array_equal(r2_pose(kept_world)[:2], r2_start[:2])
-    # Every standing stretch is read to its end at once; a moving robot's, tick by tick.
+    # Every still stretch is read to its end at once; a moving robot's, tick by tick.
     expected = [(0, 10), *([(t, 1) for t in range(10, 20)] if heard else [(10, 10)]), (20, 10), *[(t, 1) for t in range(26, 30)]]
     assert read == expected and powered == [t for t, _ in expected]
 
