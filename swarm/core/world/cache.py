@@ -12,11 +12,12 @@ transmissions   the packets on air: per robot, the channel,     (nothing)
                 slots and kind of each burst
 plan            every robot's channel (and the tick, when a     transmissions
                 plan cannot be reused)
-noise           the ticks its block of draws covers             plan
+noise           the ticks its block of draws covers (a block    plan
+                holds for any tick it covers)
 powers          the poses of the robots the plan involves       plan
 readings        the ticks its block of readings covers          noise, powers
-runs            what the bursts announce, and the delivered     plan
-                pairs
+runs            what the bursts announce, and which of the      plan
+                plan's pairs the SIR threshold keeps
 ==============  ==============================================  ====================
 
 The one rule: a stage is used while its key holds; a stage made anew drops every stage made
@@ -26,7 +27,6 @@ made afresh: the reference the kept stages are tested against.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any, NamedTuple
 
 #: Each stage and the stages it is made from.
@@ -66,10 +66,16 @@ class DeliveryCache:
         self.enabled = enabled
         self._entries: dict[str, Kept] = {}
 
-    def find(self, stage: str, holds: Callable[[Any], bool]) -> Kept | None:
-        """What is kept for ``stage`` if ``holds(its key)``, else None."""
+    def find(self, stage: str, key: Any) -> Kept | None:
+        """What is kept for ``stage`` if it was made for ``key``, else None."""
         kept = self._entries.get(stage)
-        return kept if kept is not None and holds(kept.key) else None
+        return kept if kept is not None and (kept.key is key or kept.key == key) else None
+
+    def find_block(self, stage: str, tick: int) -> Kept | None:
+        """What is kept for ``stage``, a block of ticks under the key ``(first tick, ticks)``,
+        if it covers ``tick``, else None."""
+        kept = self._entries.get(stage)
+        return kept if kept is not None and kept.key[0] <= tick < kept.key[0] + kept.key[1] else None
 
     def keep(self, stage: str, key: Any, value: Any) -> Kept:
         """Keep ``value`` for ``stage`` under ``key``, dropping every stage made from the one it

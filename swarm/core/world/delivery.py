@@ -84,29 +84,40 @@ class Delivery:
         # Every packet's noise words start (sender, receiving robot): hash that once per link.
         self.link_state = rssi.state(word[:, None], word[None, :])
         self._reusable = reusable_plans(rules)
+        # The last tick's keys and what they found: a tick with the very same keys, no robot
+        # moved since, and its readings still in the block finds the same stages again.
+        self._last: tuple[AirKeys, OnAir, list[InboxRun]] | None = None
 
-    def deliver(self, ids: list[str], keys: AirKeys, poses: np.ndarray, tick: int) -> tuple[OnAir, list[InboxRun], np.ndarray]:
+    def deliver(self, ids: list[str], keys: AirKeys, poses: np.ndarray, tick: int,
+                moved: bool = True) -> tuple[OnAir, list[InboxRun], np.ndarray]:
         """What is on air at ``tick`` with the robots at ``poses`` (N, 4), each stepping robot's
-        inbox run and the tick's readings, (E,)."""
+        inbox run and the tick's readings, (E,). ``moved``: whether any pose changed since the
+        last tick (if not, and the keys are the last tick's, every stage's key is too)."""
         cache = self.cache
-        sent = cache.find("transmissions", lambda key: key == keys.packets)
+        last = self._last
+        if last is not None and last[0] is keys and not moved:
+            block = cache.find_block("readings", tick)
+            if block is not None:  # the common tick: the same stages, the next row of readings
+                return last[1], last[2], block.value.readings[tick - block.key[0]]
+        sent = cache.find("transmissions", keys.packets)
         if sent is None:
             air = on_air(keys.replies, poses[:, :3], self.word, self.tx_power)
             sent = cache.keep("transmissions", keys.packets, Transmitted(air, DeliveryPlanner(self.rules, self.rssi, self.loss)))
         air = sent.value.air
         plan_key = (keys.tuning, None if self._reusable else tick)
-        planned = cache.find("plan", lambda key: key == plan_key)
+        planned = cache.find("plan", plan_key)
         if planned is None:
             planned = cache.keep("plan", plan_key, self._plan(sent.value, keys, poses, tick))
-        readings = self._readings(keys.replies, air, planned.value, poses, tick)
+        readings, kept = self._readings(keys.replies, air, planned.value, poses, tick)
         deliveries = readings.value
-        runs_key = (keys.announced, deliveries.robot, deliveries.packet)
-        runs = cache.find("runs", lambda key: key[0] == keys.announced and _same(key[1], deliveries.robot)
-                          and _same(key[2], deliveries.packet))
+        runs_key = (keys.announced, None if kept is None else kept.tobytes())
+        runs = cache.find("runs", runs_key)
         if runs is None:
             made = inbox_runs(ids, self.rx_count, air.order, planned.value.tuned, bursts_on_air(ids, keys.replies, air.order),
                               air.burst_of_packet, deliveries)
             runs = cache.keep("runs", runs_key, made)
+        if cache.enabled:
+            self._last = (keys, air, runs.value)
         return air, runs.value, deliveries.readings[tick - readings.key[0]]
 
     def _plan(self, sent: Transmitted, keys: AirKeys, poses: np.ndarray, tick: int) -> Planned:
@@ -119,31 +130,34 @@ class Delivery:
         involved[tx.sender.take(plan.packet) if plan.isolated else tx.sender] = True
         return Planned(plan, rx, np.flatnonzero(involved), [keys.tuning[i] for i in sent.air.order])
 
-    def _readings(self, replies: tuple[Reply | None, ...], air: OnAir, planned: Planned, poses: np.ndarray, tick: int) -> Kept:
-        """The readings stage: a block of deliveries, readings (ticks, E), under the key
-        ``(first tick, ticks)``. The plan's powers hold while its robots keep their poses, and
-        are then read once for every tick of noise drawn ahead while they are told to stand
-        still."""
+    def _readings(self, replies: tuple[Reply | None, ...], air: OnAir, planned: Planned, poses: np.ndarray,
+                  tick: int) -> tuple[Kept, np.ndarray | None]:
+        """The readings stage, a block of deliveries with readings (ticks, E) under the key
+        ``(first tick, ticks)``, and which of the plan's entries the SIR threshold keeps (None:
+        all). The plan's powers hold while its robots keep their poses; they are read once for
+        every tick of noise drawn ahead while those robots are told to stand still."""
         cache = self.cache
-        normals = self._normals(replies, planned.plan, tick)
         where = poses.take(planned.involved, axis=0).tobytes()
-        powers = cache.find("powers", lambda key: key == where)
+        powers = cache.find("powers", where)
         if powers is None:
             made = received_powers(self.model, self.rules, planned.plan, _from(air.tx, poses), planned.rx)
             powers = cache.keep("powers", where, made)
-        block = cache.find("readings", lambda key: key[0] <= tick < key[0] + key[1])
+        # A block of readings lies within the block of noise it was read with: while it covers
+        # the tick, so does the noise.
+        block = cache.find_block("readings", tick)
         if block is None:
+            normals = self._normals(replies, planned.plan, tick)
             if len(normals) > 1 and not _all_still(replies, planned.involved):
                 normals = normals[:1]  # this tick's: a robot of the plan moves on
             block = cache.keep("readings", (tick, len(normals)), read_powers(self.model, powers.value, normals))
-        return block
+        return block, powers.value.kept
 
     def _normals(self, replies: tuple[Reply | None, ...], plan: DeliveryPlan, tick: int) -> np.ndarray:
         """The plan's noise draws from ``tick`` on, (ticks, E): drawn ahead, in one block, for
         as many ticks as every reply commits to (up to ``NOISE_TICKS_AHEAD`` and
         ``NOISE_BLOCK_DRAWS`` draws), since a reusable plan holds that long; one tick's when
         nothing is committed, the plan is remade every tick or nothing is kept."""
-        noise = self.cache.find("noise", lambda key: key[0] <= tick < key[0] + key[1])
+        noise = self.cache.find_block("noise", tick)
         if noise is None:
             committed = min((r.committed_until for r in replies if r is not None), default=tick)
             entries = max(1, len(plan.noise_state))
@@ -157,10 +171,6 @@ class Delivery:
 def _from(tx: Transmissions, poses: np.ndarray) -> Transmissions:
     """The packets ``tx`` sent from where their senders stand at ``poses``."""
     return Transmissions(poses[:, :3].take(tx.sender, axis=0), tx.channel, tx.slot, tx.power, tx.sender, tx.sender_word)
-
-
-def _same(a: np.ndarray, b: np.ndarray) -> bool:
-    return a is b or np.array_equal(a, b)
 
 
 def _all_still(replies: tuple[Reply | None, ...], robots: np.ndarray) -> bool:

@@ -57,6 +57,7 @@ class World:
             cache=DeliveryCache(enabled=cache),
         )
         self._keys: AirKeys | None = None  # the last tick's, to skip working out the same again
+        self._moved = True  # whether a pose changed in the last step (or none was taken)
 
     def remove(self, robot_id: str) -> None:
         """Drop a robot that died: it no longer transmits, receives or moves, and every other
@@ -92,8 +93,9 @@ class World:
         if self._gone:
             current = tuple(None if i in self._gone else r for i, r in enumerate(current))
         keys = self._keys = AirKeys.of(current, self._keys)
-        air, runs, readings = self._delivery.deliver(self.ids, keys, self.poses, tick)
+        air, runs, readings = self._delivery.deliver(self.ids, keys, self.poses, tick, self._moved)
         odometry, moved, clamped = self._motion.drive(self.poses, current, air.order, self.words, tick)
+        self._moved = bool(moved)
         for i in moved:
             rows = slice(self._rx_start[i], self._rx_start[i + 1])
             self._rx_position[rows] = receiver_positions(self.poses[i], self.layouts[i])[0]
