@@ -21,8 +21,9 @@ runs            what the bursts announce, and which of the      plan
 ==============  ==============================================  ====================
 
 The one rule: a stage is used while its key holds; a stage made anew drops every stage made
-from it, directly or not. A cache made with ``enabled=False`` keeps nothing, so every tick is
-made afresh: the reference the kept stages are tested against.
+from it, directly or not. A cache made with ``enabled=False`` keeps nothing: the world then
+makes every tick's deliveries with :func:`swarm.core.radio.receive`, the reference the kept
+stages are tested against.
 """
 
 from __future__ import annotations

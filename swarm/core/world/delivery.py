@@ -35,6 +35,7 @@ from swarm.core.radio import (
     Receivers,
     Transmissions,
     read_powers,
+    receive,
     received_powers,
     reusable_plans,
 )
@@ -94,6 +95,8 @@ class Delivery:
         inbox run and the tick's readings, (E,). ``moved``: whether any pose changed since the
         last tick (if not, and the keys are the last tick's, every stage's key is too)."""
         cache = self.cache
+        if not cache.enabled:
+            return self._afresh(ids, keys, poses, tick)
         last = self._last
         if last is not None and last[0] is keys and not moved:
             block = cache.find_block("readings", tick)
@@ -116,13 +119,25 @@ class Delivery:
             made = inbox_runs(ids, self.rx_count, air.order, planned.value.tuned, bursts_on_air(ids, keys.replies, air.order),
                               air.burst_of_packet, deliveries)
             runs = cache.keep("runs", runs_key, made)
-        if cache.enabled:
-            self._last = (keys, air, runs.value)
+        self._last = (keys, air, runs.value)
         return air, runs.value, deliveries.readings[tick - readings.key[0]]
 
+    def _afresh(self, ids: list[str], keys: AirKeys, poses: np.ndarray, tick: int) -> tuple[OnAir, list[InboxRun], np.ndarray]:
+        """:meth:`deliver` from nothing kept: :func:`~swarm.core.radio.receive`, the reference
+        the kept stages must match bit for bit."""
+        air = on_air(keys.replies, poses[:, :3], self.word, self.tx_power)
+        deliveries = receive(self.model, self.rules, air.tx, self._receivers(keys, poses), tick, self.rssi, self.loss)
+        tuned = [keys.tuning[i] for i in air.order]
+        runs = inbox_runs(ids, self.rx_count, air.order, tuned, bursts_on_air(ids, keys.replies, air.order), air.burst_of_packet,
+                          deliveries)
+        return air, runs, deliveries.readings
+
+    def _receivers(self, keys: AirKeys, poses: np.ndarray) -> Receivers:
+        return Receivers(position=self.rx_position, owner=self.rx_owner, index=self.rx_index, centre=poses[:, :3],
+                         channel=np.array(keys.tuning, dtype=np.int64), robot_word=self.word, link_state=self.link_state)
+
     def _plan(self, sent: Transmitted, keys: AirKeys, poses: np.ndarray, tick: int) -> Planned:
-        rx = Receivers(position=self.rx_position, owner=self.rx_owner, index=self.rx_index, centre=poses[:, :3],
-                       channel=np.array(keys.tuning, dtype=np.int64), robot_word=self.word, link_state=self.link_state)
+        rx = self._receivers(keys, poses)
         tx = sent.air.tx
         plan = sent.planner.plan(_from(tx, poses), rx, tick)
         involved = np.zeros(len(self.word), dtype=bool)
@@ -156,13 +171,13 @@ class Delivery:
         """The plan's noise draws from ``tick`` on, (ticks, E): drawn ahead, in one block, for
         as many ticks as every reply commits to (up to ``NOISE_TICKS_AHEAD`` and
         ``NOISE_BLOCK_DRAWS`` draws), since a reusable plan holds that long; one tick's when
-        nothing is committed, the plan is remade every tick or nothing is kept."""
+        nothing is committed or the plan is remade every tick."""
         noise = self.cache.find_block("noise", tick)
         if noise is None:
             committed = min((r.committed_until for r in replies if r is not None), default=tick)
             entries = max(1, len(plan.noise_state))
             ticks = max(1, min(committed - tick + 1, NOISE_TICKS_AHEAD, NOISE_BLOCK_DRAWS // entries))
-            if not plan.reusable or not self.cache.enabled:
+            if not plan.reusable:
                 ticks = 1
             noise = self.cache.keep("noise", (tick, ticks), plan.noise(tick, ticks))
         return noise.value[tick - noise.key[0]:]

@@ -20,7 +20,8 @@ class World:
     """Ground truth of a scenario's robots, advanced one tick at a time.
 
     ``cache=False`` keeps nothing from one tick to the next (:mod:`swarm.core.world.cache`):
-    every tick's deliveries are made afresh, with the same readings bit for bit.
+    every tick's deliveries are made afresh by :func:`swarm.core.radio.receive`, with the same
+    readings bit for bit.
     """
 
     def __init__(self, scenario: Scenario, cache: bool = True) -> None:
