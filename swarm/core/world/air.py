@@ -27,12 +27,22 @@ def _packets_of(reply: Reply | None) -> tuple | None:
     return tuple((burst.channel, burst.slots, burst.kind) for burst in reply.bursts)
 
 
+def _exactly(value) -> object:
+    """``value`` as a key that tells apart every two values an inbox could tell apart: floats by
+    ``repr`` (exact, and 0.0 is not -0.0 nor 0), arrays by dtype, shape and bytes (their
+    ``repr`` rounds), sequences item by item."""
+    if isinstance(value, np.ndarray):
+        return ("array", value.dtype.str, value.shape, value.tobytes())
+    if isinstance(value, (tuple, list)):
+        return (type(value).__name__, *map(_exactly, value))
+    return repr(value)
+
+
 def _announced(reply: Reply | None) -> tuple:
-    """What each burst of ``reply`` announces, bit for bit: ``repr`` tells 0.0 from -0.0 and
-    0 from 0.0, which ``==`` does not, and takes arrays too."""
+    """What each burst of ``reply`` announces, exactly (:func:`_exactly`)."""
     if reply is None:
         return ()
-    return tuple((burst.role, repr(burst.coordinates), repr(burst.ranges)) for burst in reply.bursts)
+    return tuple((burst.role, _exactly(burst.coordinates), _exactly(burst.ranges)) for burst in reply.bursts)
 
 
 @dataclass(frozen=True)

@@ -237,3 +237,13 @@ def test_a_burst_of_another_kind_is_sent_at_its_own_power():
                        "r1": Reply("r1", tick, channel=1, until=FOREVER)}
         kept = kept_world.step(reports_now)
         assert_same_inboxes(kept, fresh_world.step(reports_now), tick)
+
+
+def test_announced_arrays_that_print_alike_still_reach_the_inboxes_as_sent():
+    # numpy rounds an array's repr: two announcements that print the same must still be told apart.
+    kept_world = World(load_scenario())
+    for tick, announced in enumerate([np.array([1.0, 2.0, 0.0]), np.array([1.0 + 1e-12, 2.0, 0.0])]):
+        reports_now = {rid: Reply(rid, tick, bursts=(Burst(ch, tuple(range(10)), "beacon", rid, coordinates=announced),), until=FOREVER)
+                       for rid, ch in (("A", 1), ("B", 2), ("C", 3))}
+        reports_now.update(r1=Reply("r1", tick, channel=1, until=FOREVER), r2=Reply("r2", tick, channel=2, until=FOREVER))
+        assert kept_world.step(reports_now)["r1"].coordinates["A"] is announced
