@@ -16,14 +16,11 @@ import numpy as np
 from swarm.core.messages import Burst, Reply
 from swarm.core.radio import Transmissions
 
-#: A robot that does not step this tick (dead, or no reply): it sends and hears nothing.
-NOT_STEPPING = None
-
-
 def _packets_of(reply: Reply | None) -> tuple | None:
-    """``(channel, slots, kind)`` of each burst of ``reply``: the packets it puts on air."""
+    """``(channel, slots, kind)`` of each burst of ``reply``: the packets it puts on air (None
+    for a robot not stepping: dead, or no reply)."""
     if reply is None:
-        return NOT_STEPPING
+        return None
     return tuple((burst.channel, burst.slots, burst.kind) for burst in reply.bursts)
 
 
@@ -65,11 +62,6 @@ class AirKeys:
         return cls(replies, tuple(map(_packets_of, replies)),
                    tuple(-1 if reply is None else int(reply.channel) for reply in replies),
                    tuple(map(_announced, replies)))
-
-    @property
-    def order(self) -> list[int]:
-        """The robots stepping this tick, in index order."""
-        return [i for i, reply in enumerate(self.replies) if reply is not None]
 
 
 @dataclass(frozen=True)

@@ -130,10 +130,10 @@ def test_a_kept_delivery_plan_gives_the_readings_of_a_fresh_one_and_is_remade_on
             kept_world.remove("r2"), fresh_world.remove("r2")
         if tick == 8:
             kept_world.rejoin("r2"), fresh_world.rejoin("r2")
-        reports_now = script(tick)  # r2's reply of tick 7 too, when it is gone: ignored
+        replies_now = script(tick)  # r2's reply of tick 7 too, when it is gone: ignored
         with mock.patch.object(DeliveryPlanner, "plan", counted), mock.patch.object(DeliveryPlan, "noise", noise):
-            kept = kept_world.step(reports_now)
-        assert_same_inboxes(kept, fresh_world.step(reports_now), tick)
+            kept = kept_world.step(replies_now)
+        assert_same_inboxes(kept, fresh_world.step(replies_now), tick)
     assert np.array_equal(kept_world.poses, fresh_world.poses)
     # Remade at the start, when r1 switches channel (3), when r2's chatter starts, moves and
     # stops (4, 5, 6, 7: it also leaves) and when it comes back to listen (8); kept through r2's
@@ -180,10 +180,10 @@ def test_powers_are_read_once_while_the_plans_robots_stand_still_and_again_once_
     kept_world, fresh_world = World(scenario), World(scenario, cache=False)
     r2_start = r2_pose(kept_world)
     for tick in range(30):
-        reports_now = script(tick)
+        replies_now = script(tick)
         with mock.patch("swarm.core.world.delivery.received_powers", side_effect=powers), mock.patch("swarm.core.world.delivery.read_powers", side_effect=reading):
-            kept = kept_world.step(reports_now)
-        assert_same_inboxes(kept, fresh_world.step(reports_now), tick)
+            kept = kept_world.step(replies_now)
+        assert_same_inboxes(kept, fresh_world.step(replies_now), tick)
         assert [(source.sender, source.count) for source in kept["r1"].sources] == [("A", 10)]
     assert not np.array_equal(r2_pose(kept_world)[:2], r2_start[:2])
     # Every still stretch is read to its end at once; a moving robot's, tick by tick.
@@ -203,9 +203,9 @@ def test_inboxes_follow_sir_losses_that_come_and_go_within_one_plan():
     heard_b = []
     for tick in range(240):
         v = MOTION.speed_mps if tick < 120 else -MOTION.speed_mps
-        reports_now = {**beacons, "r1": listening, "r2": Reply("r2", tick, bursts=(Burst(2, (0,), "chatter"),), command=(v, 0.0))}
-        kept = kept_world.step(reports_now)
-        assert_same_inboxes(kept, fresh_world.step(reports_now), tick)
+        replies_now = {**beacons, "r1": listening, "r2": Reply("r2", tick, bursts=(Burst(2, (0,), "chatter"),), command=(v, 0.0))}
+        kept = kept_world.step(replies_now)
+        assert_same_inboxes(kept, fresh_world.step(replies_now), tick)
         heard_b.append(sum(source.count for source in kept["r1"].sources if source.role == "B"))
     # B's packet in r2's slot: heard, lost on the way in, heard again (its other nine always).
     assert heard_b[0] == 10 and 9 in heard_b and heard_b[-1] == 10
@@ -217,12 +217,12 @@ def test_announced_coordinates_reach_the_inboxes_bit_for_bit_and_may_be_arrays()
     # carry exactly what each tick's bursts announce. Announcing an array is no error either.
     kept_world, fresh_world = World(load_scenario()), World(load_scenario(), cache=False)
     for tick, announced in enumerate([(0.0, 0.0, 0.0), (-0.0, 0.0, 0.0), (0, 0, 0), np.array([1.0, 2.0, 0.0]), (1.0, 2.0, 0.0)]):
-        reports_now = {rid: Reply(rid, tick, bursts=(Burst(ch, tuple(range(10)), "beacon", rid, coordinates=announced),), until=FOREVER)
+        replies_now = {rid: Reply(rid, tick, bursts=(Burst(ch, tuple(range(10)), "beacon", rid, coordinates=announced),), until=FOREVER)
                        for rid, ch in (("A", 1), ("B", 2), ("C", 3))}
-        reports_now.update(r1=Reply("r1", tick, channel=1, until=FOREVER), r2=Reply("r2", tick, channel=2, until=FOREVER))
-        kept = kept_world.step(reports_now)
+        replies_now.update(r1=Reply("r1", tick, channel=1, until=FOREVER), r2=Reply("r2", tick, channel=2, until=FOREVER))
+        kept = kept_world.step(replies_now)
         assert repr(kept["r1"].coordinates["A"]) == repr(announced)
-        assert_same_inboxes(kept, fresh_world.step(reports_now), tick)
+        assert_same_inboxes(kept, fresh_world.step(replies_now), tick)
 
 
 
@@ -233,17 +233,17 @@ def test_a_burst_of_another_kind_is_sent_at_its_own_power():
     kept_world, fresh_world = World(scenario), World(scenario, cache=False)
     for tick in range(4):
         kind = "chatter" if tick % 2 else "beacon"
-        reports_now = {"A": Reply("A", tick, bursts=(Burst(1, (0,), kind, "A"),), until=FOREVER),
+        replies_now = {"A": Reply("A", tick, bursts=(Burst(1, (0,), kind, "A"),), until=FOREVER),
                        "r1": Reply("r1", tick, channel=1, until=FOREVER)}
-        kept = kept_world.step(reports_now)
-        assert_same_inboxes(kept, fresh_world.step(reports_now), tick)
+        kept = kept_world.step(replies_now)
+        assert_same_inboxes(kept, fresh_world.step(replies_now), tick)
 
 
 def test_announced_arrays_that_print_alike_still_reach_the_inboxes_as_sent():
     # numpy rounds an array's repr: two announcements that print the same must still be told apart.
     kept_world = World(load_scenario())
     for tick, announced in enumerate([np.array([1.0, 2.0, 0.0]), np.array([1.0 + 1e-12, 2.0, 0.0])]):
-        reports_now = {rid: Reply(rid, tick, bursts=(Burst(ch, tuple(range(10)), "beacon", rid, coordinates=announced),), until=FOREVER)
+        replies_now = {rid: Reply(rid, tick, bursts=(Burst(ch, tuple(range(10)), "beacon", rid, coordinates=announced),), until=FOREVER)
                        for rid, ch in (("A", 1), ("B", 2), ("C", 3))}
-        reports_now.update(r1=Reply("r1", tick, channel=1, until=FOREVER), r2=Reply("r2", tick, channel=2, until=FOREVER))
-        assert kept_world.step(reports_now)["r1"].coordinates["A"] is announced
+        replies_now.update(r1=Reply("r1", tick, channel=1, until=FOREVER), r2=Reply("r2", tick, channel=2, until=FOREVER))
+        assert kept_world.step(replies_now)["r1"].coordinates["A"] is announced
