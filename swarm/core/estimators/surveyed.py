@@ -5,13 +5,14 @@ robot's receivers at ``q_i = p + R(psi) l_i`` see ranges ``d_ij = |b_j - q_i|``.
 ranges over the beacons' long baseline fix the position; the perimeter receivers fix the
 heading. With ranges ``d_hat`` inverted from the mean readings, the weighted least squares
 
-    theta* = argmin sum_ij w_ij (d_hat_ij - d_ij(theta))^2,   w_ij = I_d(d_ij, K_ij)
+    theta* = argmin sum_ij w_ij (d_hat_ij - d_ij(theta))^2,   w_ij = I_d(d_hat_ij, K_ij)
 
-(``I_d`` the Fisher information of a range, :meth:`range_information`) is the maximum-likelihood
-estimate to first order in the noise. It is solved by Gauss-Newton with Levenberg-Marquardt
-damping (:mod:`~swarm.core.estimators.least_squares`, the weights at the measured ranges) from
-a closed-form start; the covariance is the inverse Fisher information
-``(J^T W J)^-1`` at the solution. A noise-free model (``sigma = 0``: infinite information) is
+(``I_d`` the Fisher information of a range, :meth:`range_information`, at the measured range:
+fixed during the solve) is the maximum-likelihood estimate to first order in the noise. It is
+solved by Newton's method (Gauss-Newton where the full Hessian is not positive definite) with
+Levenberg-Marquardt damping (:mod:`~swarm.core.estimators.least_squares`) from a closed-form
+start; the covariance is the inverse Fisher information ``(J^T W J)^-1`` at the solution, its
+weights at the fitted ranges. A noise-free model (``sigma = 0``: infinite information) is
 solved with the relative weights ``K / d^2`` and gives a zero covariance; its ranges must then be
 fitted exactly (``NOISE_FREE_RESIDUAL``), so noise-free readings with cross-talk in them (an
 adjacent leak, chatter) give no fix, as any noise as small would. Singular information
