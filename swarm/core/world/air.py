@@ -16,14 +16,6 @@ import numpy as np
 from swarm.core.messages import Burst, Reply
 from swarm.core.radio import Transmissions
 
-def _packets_of(reply: Reply | None) -> tuple | None:
-    """``(channel, slots, kind)`` of each burst of ``reply``: the packets it puts on air (None
-    for a robot not stepping: dead, or no reply)."""
-    if reply is None:
-        return None
-    return tuple((burst.channel, burst.slots, burst.kind) for burst in reply.bursts)
-
-
 def _exactly(value) -> object:
     """``value`` as a key that tells apart every two values an inbox could tell apart: floats by
     ``repr`` (exact, and 0.0 is not -0.0 nor 0), arrays by dtype, shape and bytes (their
@@ -35,18 +27,13 @@ def _exactly(value) -> object:
     return repr(value)
 
 
-def _announced(reply: Reply | None) -> tuple:
-    """What each burst of ``reply`` announces, exactly (:func:`_exactly`)."""
-    if reply is None:
-        return ()
-    return tuple((burst.role, _exactly(burst.coordinates), _exactly(burst.ranges)) for burst in reply.bursts)
-
-
 @dataclass(frozen=True)
 class AirKeys:
     """The values of one tick's replies (one per robot, None for one not stepping) that decide
-    its deliveries: ``packets`` and ``tuning`` (every robot's channel, -1 for none) decide the
-    delivery plan, ``announced`` the inboxes' texts."""
+    its deliveries: ``packets`` (per robot, the channel, slots and kind of each burst, which
+    sets its power; None for a robot not stepping) and ``tuning`` (every robot's channel, -1
+    for none) decide the delivery plan, ``announced`` (per robot, each burst's role,
+    coordinates and ranges, exactly: :func:`_exactly`) the inboxes' texts."""
 
     replies: tuple[Reply | None, ...]
     packets: tuple
@@ -59,9 +46,24 @@ class AirKeys:
         have its keys: they are not worked out again (the common tick)."""
         if last is not None and all(map(operator.is_, replies, last.replies)):
             return last
-        return cls(replies, tuple(map(_packets_of, replies)),
-                   tuple(-1 if reply is None else int(reply.channel) for reply in replies),
-                   tuple(map(_announced, replies)))
+        # One pass, and no work for the many robots that send nothing (agents listening): the
+        # keys of a new stretch's replies cost as little as the replies themselves.
+        packets, tuning, announced = [], [], []
+        for reply in replies:
+            if reply is None:  # not stepping (dead, or no reply): sends and hears nothing
+                packets.append(None)
+                tuning.append(-1)
+                announced.append(())
+                continue
+            tuning.append(int(reply.channel))
+            bursts = reply.bursts
+            if bursts:
+                packets.append(tuple((burst.channel, burst.slots, burst.kind) for burst in bursts))
+                announced.append(tuple((burst.role, _exactly(burst.coordinates), _exactly(burst.ranges)) for burst in bursts))
+            else:
+                packets.append(())
+                announced.append(())
+        return cls(replies, tuple(packets), tuple(tuning), tuple(announced))
 
 
 @dataclass(frozen=True)
