@@ -17,6 +17,7 @@ import numpy as np
 from swarm.core.messages import Reply
 from swarm.core.rng import Stream
 
+#: The command of a robot told to stand still: no speed, no turn.
 STILL = (0.0, 0.0)
 
 
@@ -48,14 +49,14 @@ class Motion:
         odometry, moved, clamped = {}, [], []
         for i in order:
             command = tuple(replies[i].command)
-            if command == STILL:  # the common case
-                odometry[i] = STILL
+            if command == (0.0, 0.0):  # still, the common case (a literal: no global look-up)
+                odometry[i] = (0.0, 0.0)
                 continue
             v, omega = self.limited(command)
             if (v, omega) != command:
                 clamped.append((i, command))
             if v == 0.0 and omega == 0.0:
-                odometry[i] = STILL
+                odometry[i] = (0.0, 0.0)
                 continue
             moved.append(i)
             h = poses[i, 3]
