@@ -2,34 +2,24 @@
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
 
 from swarm.core.messages import Burst, Source
 from swarm.core.radio import Deliveries
 
 
-class InboxRun(NamedTuple):
-    """Where one robot's inbox lies in a tick's deliveries: its ``channel``, ``sources``, its
-    readings ``readings[start:stop]`` of ``shape`` (packets, receivers), what the beacons
-    announced (``coordinates``, ``ranges`` by role) and the robot's index."""
-
-    robot: str
-    channel: int
-    sources: tuple[Source, ...]
-    start: int
-    stop: int
-    shape: tuple[int, int]
-    coordinates: dict
-    ranges: dict
-    index: int
+#: Where one robot's inbox lies in a tick's deliveries: ``(robot id, channel, sources, start,
+#: stop, shape, coordinates, ranges, robot index)``: its readings are ``readings[start:stop]``
+#: of ``shape`` (packets, receivers), ``coordinates`` and ``ranges`` what the beacons announced,
+#: by role. A plain tuple: a tick makes one per listening robot, and a named tuple costs ten times
+#: as much to make.
+InboxRun = tuple[str, int, tuple[Source, ...], int, int, tuple[int, int], dict, dict, int]
 
 
 def inbox_runs(ids: list[str], receivers: list[int], order: list[int], tuned: list[int],
                bursts: list[tuple[str, Burst]], burst_of_packet: np.ndarray, deliveries: Deliveries) -> list[InboxRun]:
     """Per stepping robot of ``order`` (tuned to ``tuned``, with ``receivers[i]`` receivers
-    each), its :class:`InboxRun` in ``deliveries`` of the packets of ``bursts``."""
+    each), its :data:`InboxRun` in ``deliveries`` of the packets of ``bursts``."""
     # Runs of packets from one burst at one robot: pairs come sorted by robot, then packet,
     # and a burst's packets are consecutive, so a run starts where (robot, burst) changes.
     # Found for all robots at once; per-run, not per-packet, work from here on.
@@ -60,8 +50,7 @@ def inbox_runs(ids: list[str], receivers: list[int], order: list[int], tuned: li
             packets += count
             run += 1
         size = packets * receivers[i]
-        runs.append(InboxRun(ids[i], tuned_to, tuple(sources), entry, entry + size, (packets, receivers[i]),
-                             coordinates, ranges, i))
+        runs.append((ids[i], tuned_to, tuple(sources), entry, entry + size, (packets, receivers[i]), coordinates, ranges, i))
         entry += size
     # Robots outside ``order`` are tuned to -1 and receive nothing: every run was handed out.
     assert run == len(run_robot) and entry == deliveries.readings.shape[-1]
