@@ -73,6 +73,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from services.recorder import read_session  # noqa: E402
 from swarm.core.estimators import Fix  # noqa: E402
+from swarm.core.evaluate import FixRecord  # noqa: E402
 from swarm.core.messages import Burst, PublishedFix, Reply  # noqa: E402
 from swarm.core.scenario import Scenario, load_scenario  # noqa: E402
 from swarm.wire import codec  # noqa: E402
@@ -494,18 +495,20 @@ def injection_payloads(fault: Fault, keys: Keys, scenario: Scenario, sender: str
     """What one injection puts: ``(key, payload, [(source, kind)])``, each source being a
     process that must count one rejection of ``kind`` for it.
 
-    ``garbage`` on robot X's keys: undecodable bytes as its reply (the medium), as its inbox (X
-    itself), as its fix and its event (the launcher and the recorder). ``forged`` in robot Y's
-    name, from ``sender`` Z (:func:`forger`): a burst on Z's key claiming Y's beacon role (A's
-    if Y is an agent), a burst on Y's key signed Z and a reply on Z's key signed Y (the key and
-    the payload disagree), a reply of a robot the scenario does not have, and a fix of Y and an
-    event of Y counting a rejection (:data:`FORGED_KIND`), both on Z's keys."""
+    ``garbage`` on robot X's keys: undecodable bytes as its reply and its fix (the medium, which
+    scores fixes), as its inbox (X itself), as its scored fix and its event (the launcher and the
+    recorder). ``forged`` in robot Y's name, from ``sender`` Z (:func:`forger`): a burst on Z's
+    key claiming Y's beacon role (A's if Y is an agent), a burst on Y's key signed Z and a reply
+    on Z's key signed Y (the key and the payload disagree), a reply of a robot the scenario does
+    not have, a fix of Y (the medium), a scored fix of Y and an event of Y counting a rejection
+    (:data:`FORGED_KIND`) (the launcher and the recorder), all on Z's keys."""
     x = fault.target
     if fault.action == "garbage":
         return [
             (keys.reply(x), b"\xc1\xc1\xc1", [("medium", "malformed")]),
             (keys.rx(x), b"junk", [(x, "malformed")]),
-            (keys.pose(x), b"\xc1 not a fix", [("launcher", "malformed"), ("recorder", "malformed")]),
+            (keys.pose(x), b"\xc1 not a fix", [("medium", "malformed")]),
+            (keys.fix(x), b"\xc1 not a record", [("launcher", "malformed"), ("recorder", "malformed")]),
             (keys.event(x), b"\xff", [("launcher", "malformed"), ("recorder", "malformed")]),
         ]
     z = sender
@@ -514,12 +517,14 @@ def injection_payloads(fault: Fault, keys: Keys, scenario: Scenario, sender: str
     letter = role[-1] if role != "agent" else "A"
     channel = scenario.channels[0]
     fix = PublishedFix(y, 5, 999, Fix(method="paper", position=(50.0, 50.0, 0.0), heading=0.0))
+    record = FixRecord(y, 5, 999, 0.05, "paper", (0.0, 0.0, 0.0), 0.0, (50.0, 50.0, 0.0), 0.0, 70.7, 0.0, None)
     return [
         (keys.tx(channel, z), codec.encode_burst(z, 5, 0, Burst(channel, (0,), "beacon", letter)), [("medium", "impersonation")]),
         (keys.tx(channel, y), codec.encode_burst(z, 5, 0, Burst(channel, (0,), "beacon", letter)), [("medium", "mismatch")]),
         (keys.reply(z), codec.encode_reply(Reply(y, 5)), [("medium", "mismatch")]),
         (keys.reply(GHOST), codec.encode_reply(Reply(GHOST, 5)), [("medium", "unknown-robot")]),
-        (keys.pose(z), codec.encode_pose(fix), [("launcher", "mismatch"), ("recorder", "mismatch")]),
+        (keys.pose(z), codec.encode_pose(fix), [("medium", "mismatch")]),
+        (keys.fix(z), codec.encode_fix_record(record), [("launcher", "mismatch"), ("recorder", "mismatch")]),
         (keys.event(z), codec.encode_event(3, "rejections", y, "forged", rejections={FORGED_KIND: 1}),
          [("launcher", "mismatch"), ("recorder", "mismatch")]),
     ]

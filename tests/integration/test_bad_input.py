@@ -9,6 +9,7 @@ from swarm.wire import codec
 from swarm.core.scenario import load_scenario
 from swarm.wire.keys import Keys
 from swarm.core.estimators import Fix
+from swarm.core.evaluate import FixRecord
 from swarm.core.messages import Burst, Inbox, PublishedFix, Reply, Source
 from swarm.core.sim import run_batch
 
@@ -58,11 +59,13 @@ def test_bad_input_is_rejected_counted_and_changes_nothing(swarm_launch, bus_to)
     # extras that would stand in for fields or break the summary, a burst repeating a slot.
     event = {"v": codec.VERSION, "k": "event", "tick": 3, "kind": "rejections", "robot": "r2", "text": "x"}
     forged_fix = PublishedFix("r1", 5, 999, Fix(method="paper", position=(50.0, 50.0, 0.0), heading=0.0))
+    forged_record = FixRecord("r1", 5, 999, 0.05, "paper", (0.0, 0.0, 0.0), 0.0, (50.0, 50.0, 0.0), 0.0, 70.7, 0.0, None)
     for key, payload in (
         (keys.event("r2"), msgpack.packb({**event, "extra": {"rejections": 5}})),
         (keys.event("r2"), msgpack.packb({**event, "extra": {"tick": "zz"}})),
         (keys.event("r2"), codec.encode_event(3, "rejections", "r1", "x", rejections={"fake": 1})),
-        (keys.pose("r2"), codec.encode_pose(forged_fix)),
+        (keys.pose("r2"), codec.encode_pose(forged_fix)),  # the medium, which scores fixes, refuses it
+        (keys.fix("r2"), codec.encode_fix_record(forged_record)),  # a scored fix of r1 on r2's key
         (keys.tx(1, "A"), msgpack.packb({**msgpack.unpackb(codec.encode_burst("A", 5, 0, Burst(1, (0,), "beacon", "A"))), "slots": [0, 0]})),
     ):
         bus.put(key, payload)
@@ -79,7 +82,7 @@ def test_bad_input_is_rejected_counted_and_changes_nothing(swarm_launch, bus_to)
     assert robot.get("malformed", 0) >= 2 and robot.get("stale-tick", 0) >= 1 and robot.get("field", 0) >= 1, robot
     assert robot.get("future-tick", 0) == 20 - 16, robot
     assert summary["rejections_by_source"]["r2"].get("uncommitted-tick", 0) >= 1, summary["rejections_by_source"]["r2"]
-    for source in ("launcher", "recorder"):
+    for source in ("launcher", "recorder"):  # the event in r1's name, the scored fix on r2's key
         refused = summary["rejections_by_source"][source]
         assert refused.get("field", 0) >= 2 and refused.get("mismatch", 0) >= 2, (source, refused)
     assert "fake" not in summary["rejections"]  # r2 could not speak for r1

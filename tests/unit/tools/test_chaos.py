@@ -109,13 +109,14 @@ def test_each_injected_message_names_who_must_count_it():
     garbage = chaos.injection_payloads(Fault(600, "garbage", "r2"), keys, SCENARIO, "r3")
     assert [(key, counted) for key, _, counted in garbage] == [
         (keys.reply("r2"), [("medium", "malformed")]), (keys.rx("r2"), [("r2", "malformed")]),
-        (keys.pose("r2"), [("launcher", "malformed"), ("recorder", "malformed")]),
+        (keys.pose("r2"), [("medium", "malformed")]),
+        (keys.fix("r2"), [("launcher", "malformed"), ("recorder", "malformed")]),
         (keys.event("r2"), [("launcher", "malformed"), ("recorder", "malformed")])]
     forged = chaos.injection_payloads(Fault(600, "forged", "A"), keys, SCENARIO, "r2")
     assert [(key, [kind for _, kind in counted]) for key, _, counted in forged] == [
         (keys.tx(1, "r2"), ["impersonation"]), (keys.tx(1, "A"), ["mismatch"]), (keys.reply("r2"), ["mismatch"]),
-        (keys.reply(chaos.GHOST), ["unknown-robot"]), (keys.pose("r2"), ["mismatch", "mismatch"]),
-        (keys.event("r2"), ["mismatch", "mismatch"])]
+        (keys.reply(chaos.GHOST), ["unknown-robot"]), (keys.pose("r2"), ["mismatch"]),
+        (keys.fix("r2"), ["mismatch", "mismatch"]), (keys.event("r2"), ["mismatch", "mismatch"])]
     # Drawn in the name of the sender itself, it forges the first other robot's.
     own = chaos.injection_payloads(Fault(600, "forged", "r2"), keys, SCENARIO, "r2")
     assert own[1][0] == keys.tx(1, "A") and own[2][0] == keys.reply("r2")
