@@ -19,7 +19,7 @@ from services.report import load_fixes
 from swarm.core.scenario import load_scenario
 from swarm.core.sim import run_batch
 
-RUNS = 25
+RUNS = 50
 OVERRIDES = ["agent.fixes=2"]
 
 
