@@ -192,6 +192,7 @@ class Medium:
         if not self._wait_for_members(start_timeout_s):
             return ExitCode.OK if self.state is RunState.EXITING else ExitCode.START_TIMEOUT
         self.state = self.state.on_started()
+        self.clock.start()
         self.event("start", "medium", f"{len(self.world.ids)} robots, seed {self.scenario.seed}")
         self.status("running")
         state, detail = self._tick_loop()

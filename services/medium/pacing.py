@@ -12,12 +12,21 @@ STATUS_INTERVAL_S = 0.25
 
 class TickClock:
     """Measures each tick (first inbox sent -> last reply in), paces the run at ``realtime``
-    times real time when asked, and says when a progress status is due."""
+    times real time when asked, and says when a progress status is due.
+
+    Wall time counts from :meth:`start`, the first tick: the wait for every member's token
+    before it is start-up, not ticking (counted in, it lowered ``ticks_per_s`` by the start-up
+    time, and real-time pacing let the first ticks run unpaced to catch up with it).
+    """
 
     def __init__(self, dt_s: float, realtime: float | None) -> None:
         self.dt_s = dt_s
         self.realtime = realtime
         self.latencies = LatencyHistogram()
+        self.start()
+
+    def start(self) -> None:
+        """The first tick is about to go out: wall time and pacing count from now."""
         self.wall_start = self.last_status = time.monotonic()
 
     def answered(self, seconds: float) -> None:

@@ -1,4 +1,4 @@
-"""The medium's parts that need no bus: its run state, and scoring each fix once."""
+"""The medium's parts that need no bus: its run state, scoring each fix once, its tick clock."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from services.medium import RunState
+from services.medium import pacing
 from services.medium.handshake import Acknowledgements
 from services.medium.scoring import FixScoring
 from swarm.core.estimators import Fix
@@ -102,3 +103,35 @@ def test_the_medium_waits_for_each_live_consumer_to_acknowledge_the_final_counts
     assert acks.waiting_for(alive) == {"launcher"} and acks.done() == {"recorder"}
     assert acks.waiting_for(alive - {"launcher"}) == set()  # gone: not waited for
     assert Acknowledgements().waiting_for(alive) == set()
+
+
+class FakeClock:
+    """A monotonic clock that moves only when told to (no wall time in tests)."""
+
+    def __init__(self) -> None:
+        self.now = 100.0
+        self.slept: list[float] = []
+
+    def monotonic(self) -> float:
+        return self.now
+
+    def sleep(self, seconds: float) -> None:
+        self.slept.append(seconds)
+        self.now += seconds
+
+
+def test_the_tick_clock_counts_wall_time_and_paces_from_the_first_tick_not_from_start_up(monkeypatch):
+    fake = FakeClock()
+    monkeypatch.setattr(pacing, "time", fake)
+    clock = pacing.TickClock(dt_s=0.01, realtime=1.0)
+    fake.now += 5.0  # waiting for every robot's token
+    clock.start()
+    for tick in range(1, 101):
+        fake.now += 0.002  # the tick's work
+        clock.answered(0.002)
+        clock.pace(tick)
+    timing = clock.timing()
+    assert timing["ticks"] == 100 and timing["wall_s"] == pytest.approx(1.0)
+    assert timing["ticks_per_s"] == pytest.approx(100.0)
+    # Every tick waited for its due time: none ran unpaced to catch up with the start-up.
+    assert len(fake.slept) == 100 and all(s == pytest.approx(0.008) for s in fake.slept)
