@@ -82,11 +82,14 @@ class Delivery:
                 self.commit_until[rid] = min(self.commit_until[rid], self.membership_changed_at)
             self.membership_changed_at = None
 
-    def resync(self, rid: str, tick: int) -> None:
+    def resync(self, rid: str, tick: int, dropped: tuple[str, ...]) -> None:
         """Let ``rid`` in again at ``tick``: this tick's inboxes went out while it was away, so
-        it hears nothing this tick, and answers it."""
+        it hears nothing this tick, and answers it. It hears of every robot ``dropped`` so far,
+        itself included, which it never heard of while it was away: every other agent's roster
+        lacks them for good, and so must its own, or it would elect itself, or someone gone,
+        when a beacon leaves (swarm.core.programs)."""
         self.pending[rid], self.commit_until[rid] = [], -1
-        self.bus.put(self.keys.rx(rid), codec.encode_inboxes([Inbox(tick=tick)], resync=True))
+        self.bus.put(self.keys.rx(rid), codec.encode_inboxes([Inbox(tick=tick, lost=dropped)], resync=True))
 
     def truth(self, payload: bytes) -> None:
         self.bus.put(self.keys.truth, payload)

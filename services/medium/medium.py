@@ -158,12 +158,25 @@ class Medium:
         elif change is Change.REJOINED:
             self.world.rejoin(name)
             self.event("robot-rejoined", name, f"{name} is back in the swarm")
-            self.delivery.resync(name, self.world.tick)
+            self.delivery.resync(name, self.world.tick, tuple(r for r in self.world.ids if r in self.members.dropped))
             self.needed.add(name)
         elif change is Change.REFUSED:
-            self.rejections.reject("rejoin", f"beacon {name} came back after it was dropped; not let in")
+            self._refuse(name)
         elif change is Change.LOST:
             self._drop(name)
+
+    def _refuse(self, name: str) -> None:
+        """A dropped beacon, or an agent dropped while it stood in for one, is back: not let in
+        (a second transmitter of its role would split the frame); said, and counted."""
+        role = self.members.stood_in.get(name)
+        if role is None:
+            text = f"beacon {name} came back after it was dropped; not let in"
+        else:
+            holder = self.members.beacon_holders.get(role)
+            text = (f"agent {name} came back after it was dropped while standing in for beacon {role} "
+                    f"(now {holder or 'nobody'}'s); not let in")
+        self.rejections.reject("rejoin", text)
+        self.event("robot-refused", name, text)
 
     def _drop(self, name: str) -> None:
         self.members.drop(name)

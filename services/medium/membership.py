@@ -15,7 +15,7 @@ class Change(Enum):
     JOINED = "joined"  # a robot of the scenario is up
     BACK = "back"  # back within the grace period: send it again what it may have missed
     REJOINED = "rejoined"  # an agent that was dropped is back: let it in again
-    REFUSED = "refused"  # a dropped beacon is back: a second one would split the frame
+    REFUSED = "refused"  # a dropped beacon (or stand-in for one) is back: not let in
     UNKNOWN = "unknown"  # a robot that is not in the scenario
     GOING = "going"  # its token went: dropped if not back within the grace period
     LOST = "lost"  # its token went with no grace period: dropped now
@@ -24,6 +24,14 @@ class Change(Enum):
 class Membership:
     """Live robots and services, robots gone for good (``lost``) and those whose token went
     less than ``grace_s`` ago (``going``), and who may send as each beacon role.
+
+    A dropped agent may come back (it did not move); a dropped beacon may not, and neither may
+    an agent dropped while it stood in for one (``stood_in``): its role went to another agent,
+    and it still holds it itself (it never hears of its own loss), so a second transmitter of
+    that role would split the frame, and its beacon bursts, refused, would stall every tick it
+    answers. Elections follow the agents' programs (swarm.core.programs): the agent with the
+    smallest id among those never dropped (the roster the programs keep; a rejoined agent is not
+    back on it) that hold no beacon role yet.
 
     The caller serialises access (the medium holds its lock around every call).
     """
@@ -35,6 +43,8 @@ class Membership:
         self.alive_robots: set[str] = set()
         self.alive_services: set[str] = set()
         self.lost: set[str] = set()
+        self.dropped: set[str] = set()  # every robot dropped in this run, back in or not
+        self.stood_in: dict[str, str] = {}  # agent -> the beacon role it held when dropped
         self.grace_s = scenario.reconnect_grace_ms / 1000.0
         self.going: dict[str, float] = {}  # robot -> when its token went (monotonic seconds)
         #: Who may send as each beacon role: its scenario robot, then whom the agents elect when
@@ -63,7 +73,7 @@ class Membership:
             # Back within the grace period (a router restart, a short cut): as if never gone.
             del self.going[name]
             return Change.BACK
-        if name in self.lost and name in self.agents:
+        if name in self.lost and name in self.agents and name not in self.stood_in:
             # Back after a cut link: an agent picks up where it was (it did not move).
             self.lost.discard(name)
             self.alive_robots.add(name)
@@ -78,11 +88,14 @@ class Membership:
         self.going.pop(name, None)
         self.alive_robots.discard(name)
         self.lost.add(name)
+        self.dropped.add(name)
         for role, holder in self.beacon_holders.items():
             if holder == name:
-                live_agents = self.agents - self.lost
-                electing = self.scenario.agent.localizer == "surveyed" and live_agents
-                self.beacon_holders[role] = min(live_agents) if electing else None
+                if name in self.agents:
+                    self.stood_in[name] = role
+                candidates = self.agents - self.dropped - set(self.beacon_holders.values())
+                electing = self.scenario.agent.localizer == "surveyed" and candidates
+                self.beacon_holders[role] = min(candidates) if electing else None
 
     def expired(self) -> list[str]:
         """The robots whose tokens have been gone for longer than the grace period."""

@@ -1,4 +1,5 @@
-"""The medium's parts that need no bus: its run state, scoring each fix once, its tick clock."""
+"""The medium's parts that need no bus: its run state, membership, scoring each fix once, its
+tick clock."""
 
 from __future__ import annotations
 
@@ -10,9 +11,11 @@ import pytest
 from services.medium import RunState
 from services.medium import pacing
 from services.medium.handshake import Acknowledgements
+from services.medium.membership import Change, Membership
 from services.medium.scoring import FixScoring
 from swarm.core.estimators import Fix
 from swarm.core.messages import PublishedFix, Reply
+from swarm.core.scenario import load_scenario
 from swarm.runtime.process import Rejections
 
 IDS = ["A", "r1", "r2"]
@@ -135,3 +138,51 @@ def test_the_tick_clock_counts_wall_time_and_paces_from_the_first_tick_not_from_
     assert timing["ticks_per_s"] == pytest.approx(100.0)
     # Every tick waited for its due time: none ran unpaced to catch up with the start-up.
     assert len(fake.slept) == 100 and all(s == pytest.approx(0.008) for s in fake.slept)
+
+
+def members_of(scenario: str = "failover") -> Membership:
+    """Every robot of ``scenario`` up, and the run going."""
+    members = Membership(load_scenario(scenario, ["reconnect_grace_ms=0"]))
+    for robot in sorted(members.ids):
+        assert members.robot(robot, alive=True, run_over=False) is Change.JOINED
+    return members
+
+
+def lose(members: Membership, robot: str) -> None:
+    assert members.robot(robot, alive=False, run_over=False) is Change.LOST
+    members.drop(robot)
+
+
+def test_a_dropped_agent_is_let_back_in_but_a_dropped_beacon_is_not():
+    members = members_of()
+    lose(members, "r2")
+    lose(members, "A")
+    assert members.robot("r2", alive=True, run_over=False) is Change.REJOINED
+    assert members.robot("A", alive=True, run_over=False) is Change.REFUSED
+    assert "r2" in members.alive_robots and "A" not in members.alive_robots
+
+
+def test_an_agent_dropped_while_standing_in_for_a_beacon_is_not_let_back_in():
+    # The chaos campaign's seed 108: C lost, r1 takes its role; r1 paused past its lease and
+    # dropped, r2 takes it over; r1 resumed still sends as beacon C.
+    members = members_of()
+    lose(members, "C")
+    assert members.beacon_holders["C"] == "r1"
+    lose(members, "r1")
+    assert members.beacon_holders["C"] == "r2" and members.stood_in == {"r1": "C"}
+    assert members.robot("r1", alive=True, run_over=False) is Change.REFUSED
+    assert "r1" not in members.alive_robots and members.beacon_holders["C"] == "r2"
+
+
+def test_elections_skip_agents_that_hold_a_role_or_were_ever_dropped_as_the_programs_do():
+    members = members_of()
+    lose(members, "r1")
+    assert members.robot("r1", alive=True, run_over=False) is Change.REJOINED
+    lose(members, "C")
+    # r1 is back, but off every agent's roster for good: r2 is elected.
+    assert members.beacon_holders["C"] == "r2"
+    lose(members, "B")
+    # r2 already stands in for C: a second role goes to r3.
+    assert members.beacon_holders["B"] == "r3"
+    lose(members, "A")
+    assert members.beacon_holders["A"] is None  # nobody left to take it
