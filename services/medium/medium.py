@@ -209,9 +209,10 @@ class Medium:
         self.event("start", "medium", f"{len(self.world.ids)} robots, seed {self.scenario.seed}")
         self.status("running")
         state, detail = self._tick_loop()
+        timing = self.clock.timing()  # of the ticks: the wait for the last fixes is not ticking
         while self.state.ticking and self.scoring.outstanding(self.members.live_agents):
             self._wait()  # the last fixes the replies counted (bounded by their robots' tokens)
-        self._announce_end(state, detail)
+        self._announce_end(state, detail, timing)
         while self.state is not RunState.EXITING:  # serve (liveliness, specs) until shutdown
             if self.state is RunState.LEAVING and self._released():
                 self.state = self.state.on_released()
@@ -305,10 +306,11 @@ class Medium:
             state = "aborted"  # nobody finished the job (or they were all told to stop)
         return state, detail
 
-    def _announce_end(self, state: str, detail: str) -> None:
-        """The closing event and the final status, after every fix scored so far."""
+    def _announce_end(self, state: str, detail: str, timing: dict) -> None:
+        """The closing event (with the ticks' ``timing``) and the final status, after every fix
+        scored so far."""
         self.acks.final_status(self.scoring.published())
-        self.event(state, "medium", detail, rejections=dict(self.rejections.counts), timing=self.clock.timing())
+        self.event(state, "medium", detail, rejections=dict(self.rejections.counts), timing=timing)
         self.status(state, detail)
         self.log.info("%s at tick %d: %s", state, self.world.tick, detail)
         self.state = self.state.on_final_status()
