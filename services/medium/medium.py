@@ -158,12 +158,25 @@ class Medium:
         elif change is Change.REJOINED:
             self.world.rejoin(name)
             self.event("robot-rejoined", name, f"{name} is back in the swarm")
-            self.delivery.resync(name, self.world.tick)
+            self.delivery.resync(name, self.world.tick, tuple(r for r in self.world.ids if r in self.members.dropped))
             self.needed.add(name)
         elif change is Change.REFUSED:
-            self.rejections.reject("rejoin", f"beacon {name} came back after it was dropped; not let in")
+            self._refuse(name)
         elif change is Change.LOST:
             self._drop(name)
+
+    def _refuse(self, name: str) -> None:
+        """A dropped beacon, or an agent dropped while it stood in for one, is back: not let in
+        (a second transmitter of its role would split the frame); said, and counted."""
+        role = self.members.stood_in.get(name)
+        if role is None:
+            text = f"beacon {name} came back after it was dropped; not let in"
+        else:
+            holder = self.members.beacon_holders.get(role)
+            text = (f"agent {name} came back after it was dropped while standing in for beacon {role} "
+                    f"(now {holder or 'nobody'}'s); not let in")
+        self.rejections.reject("rejoin", text)
+        self.event("robot-refused", name, text)
 
     def _drop(self, name: str) -> None:
         self.members.drop(name)
@@ -192,12 +205,14 @@ class Medium:
         if not self._wait_for_members(start_timeout_s):
             return ExitCode.OK if self.state is RunState.EXITING else ExitCode.START_TIMEOUT
         self.state = self.state.on_started()
+        self.clock.start()
         self.event("start", "medium", f"{len(self.world.ids)} robots, seed {self.scenario.seed}")
         self.status("running")
         state, detail = self._tick_loop()
+        timing = self.clock.timing()  # of the ticks: the wait for the last fixes is not ticking
         while self.state.ticking and self.scoring.outstanding(self.members.live_agents):
             self._wait()  # the last fixes the replies counted (bounded by their robots' tokens)
-        self._announce_end(state, detail)
+        self._announce_end(state, detail, timing)
         while self.state is not RunState.EXITING:  # serve (liveliness, specs) until shutdown
             if self.state is RunState.LEAVING and self._released():
                 self.state = self.state.on_released()
@@ -291,10 +306,11 @@ class Medium:
             state = "aborted"  # nobody finished the job (or they were all told to stop)
         return state, detail
 
-    def _announce_end(self, state: str, detail: str) -> None:
-        """The closing event and the final status, after every fix scored so far."""
+    def _announce_end(self, state: str, detail: str, timing: dict) -> None:
+        """The closing event (with the ticks' ``timing``) and the final status, after every fix
+        scored so far."""
         self.acks.final_status(self.scoring.published())
-        self.event(state, "medium", detail, rejections=dict(self.rejections.counts), timing=self.clock.timing())
+        self.event(state, "medium", detail, rejections=dict(self.rejections.counts), timing=timing)
         self.status(state, detail)
         self.log.info("%s at tick %d: %s", state, self.world.tick, detail)
         self.state = self.state.on_final_status()
