@@ -314,7 +314,7 @@ def _places(scenario: Scenario, security: RunSecurity, hosts: HostsConfig | None
 def _medium(scenario: Scenario, request: LaunchRequest, security: RunSecurity, place: _Place, endpoint: str,
             lease: tuple[str, str]) -> ProcessSpec:
     argv = ["medium", "--run", request.run_id, *lease, *security.login("medium"), *request.scenario_args,
-            "--wait-for", "recorder,launcher", "--ack-from", "recorder,launcher"]
+            "--wait-for", "recorder,launcher", "--ack-from", "recorder"]
     if request.transport == "embedded":
         argv += ["--listen", endpoint, *security.router()]
     else:

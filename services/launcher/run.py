@@ -238,6 +238,8 @@ class Launcher:
                 self.scorer.add(record)
             elif kind == "status":
                 self.progress.update(codec.decode_status(item[2]))
+                if self.finished:  # each final status is answered: with what is in, short or not
+                    self._acknowledge()
             elif kind == "event":
                 event = codec.decode_event(item[2])
                 source = self.keys.parse(key)[1]
@@ -286,14 +288,19 @@ class Launcher:
         return True
 
     def _acknowledge_the_end(self) -> None:
-        """Take every scored fix and the closing event the final status announces, then say so
-        (``ack/launcher``). The medium published them before its final status, on one session:
-        they are in, or about to be, while it lives; it waits for this acknowledgement before
-        it exits, so only its death (its token gone) ends the wait early."""
-        while not (self.progress.timing and self.scorer.complete(self.progress.scored)):
+        """Take every scored fix the final status announces (:mod:`swarm.wire.protocol`). The
+        medium published them before its final status, on one session; what a router restart
+        lost on the way it sends again when an acknowledgement (:meth:`_acknowledge`, sent for
+        every final status) falls short. Only the medium's death (its token gone) ends the wait
+        early. The closing event (the medium's timing) comes just before the final status."""
+        while not self.scorer.complete(self.progress.scored):
             if "service/medium" not in self.alive or self.infrastructure_failure():
                 return
             self.poll(0.1)
+        self._acknowledge()
+
+    def _acknowledge(self) -> None:
+        """Tell the medium which scored fixes the launcher holds (``ack/launcher``)."""
         self.bus.put(self.keys.ack("launcher"), codec.encode_ack("launcher", dict(self.scorer.counts)))
 
     def signal(self, name: str, signum: int) -> None:

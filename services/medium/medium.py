@@ -54,6 +54,9 @@ class Medium:
         self.done: set[str] = set()
         self.needed: set[str] = set()  # robots whose fresh reply the current tick waits for
         self.acks = Acknowledgements(ack_from)
+        #: Every scored fix published, per robot, to send again to a consumer that lost some.
+        self.published_fixes: dict[str, list[bytes]] = {}
+        self._final: tuple[str, str] | None = None  # the final status's state and detail
         self._lock = threading.Lock()  # answers, membership and rejections, shared with callbacks
         #: Hosting the router, the medium outlives the others' shutdown: they need it to leave.
         self.hosts_router = bus.hosts_router
@@ -90,7 +93,9 @@ class Medium:
         self.bus.put(self.keys.status, payload)
 
     def _publish_fix(self, record) -> None:
-        self.bus.put(self.keys.fix(record.robot), codec.encode_fix_record(record))
+        payload = codec.encode_fix_record(record)
+        self.published_fixes.setdefault(record.robot, []).append(payload)
+        self.bus.put(self.keys.fix(record.robot), payload)
 
     # -- what arrives -----------------------------------------------------------------------
 
@@ -140,6 +145,14 @@ class Medium:
         service, scored = codec.decode_ack(payload)
         self.keys.sender(key, service)
         self.acks.acknowledged(service, scored)
+        short = sorted(r for r, n in self.scoring.published().items() if scored.get(r, 0) < n)
+        if self._final is not None and short:
+            # It lost records on the way (a router restart drops what is in flight): all of those
+            # robots' records again, then the final status, to which it answers again.
+            for robot in short:
+                for record in self.published_fixes.get(robot, ()):
+                    self.bus.put(self.keys.fix(robot), record)
+            self.status(*self._final)
 
     def _on_liveliness(self, key: str, alive: bool) -> None:
         try:
@@ -218,7 +231,16 @@ class Medium:
                 self.state = self.state.on_released()
             else:
                 self._wait()
+                self._repeat_final_status()
         return ExitCode.OK
+
+    def _repeat_final_status(self) -> None:
+        """While an awaited consumer has not acknowledged, say the final status again (at most
+        every STATUS_INTERVAL_S): a status or an acknowledgement lost on the way (a router
+        restart) would otherwise leave both ends waiting for the other. Each time, a consumer
+        that lacks records says so and gets them again (:meth:`_on_ack`)."""
+        if self.acks.waiting_for(self.members.alive_services) and self.clock.status_due():
+            self.status(*self._final)
 
     def _wait_for_members(self, timeout_s: float) -> bool:
         """Wait until every robot of the scenario and every awaited service holds its token."""
@@ -312,6 +334,7 @@ class Medium:
         self.acks.final_status(self.scoring.published())
         self.event(state, "medium", detail, rejections=dict(self.rejections.counts), timing=timing)
         self.status(state, detail)
+        self._final = (state, detail)
         self.log.info("%s at tick %d: %s", state, self.world.tick, detail)
         self.state = self.state.on_final_status()
 

@@ -6,10 +6,11 @@ words), logs the rejections, and finalizes the file (:func:`finish_file`). Every
 through :meth:`Inputs.record`, where the key and sender checks are.
 
 The fixes come scored, once, from the medium (``fix/<robot>``). The end of the run is a
-handshake (:mod:`swarm.wire.protocol`): once the medium's final status is in and every scored fix
-it announces is logged, the recorder acknowledges (``ack/recorder``); the medium waits for that
-before it leaves. Told to stop, the recorder goes on taking messages until it has acknowledged or
-the medium is gone (then nothing more will come): no timer decides what is recorded.
+handshake (:mod:`swarm.wire.protocol`): the recorder answers every final status with the scored
+fixes it has logged (``ack/recorder``); the medium sends again what a short answer lacks, and
+leaves once the answer is complete. Told to stop, the recorder goes on taking messages until it
+has acknowledged every fix or the medium is gone (then nothing more will come): no timer decides
+what is recorded.
 """
 
 from __future__ import annotations
@@ -124,17 +125,19 @@ class Inputs:
                 stopping = True
             else:
                 self.record(item)
-                self._acknowledge_once_complete()
+                self._acknowledge(final_status=item[0] == "status" and self.recorder.finished)
 
     def _nothing_more_to_come(self) -> bool:
         if self.signalled_at is not None and not self.recorder.finished:
             return True  # a signal before the run ended: the watchdog is armed, stop now
         return (self.acknowledged or not self.medium_alive) and not self.robots_alive
 
-    def _acknowledge_once_complete(self) -> None:
-        """Say, once, that the final status and every scored fix it announces are logged."""
-        if not self.acknowledged and self.recorder.complete():
-            self.acknowledged = True
+    def _acknowledge(self, final_status: bool) -> None:
+        """Answer every final status with the scored fixes logged, short or not (the medium sends
+        again what a short one lacks), and say it once more when they are complete."""
+        complete = self.recorder.complete()
+        if final_status or (complete and not self.acknowledged):
+            self.acknowledged = self.acknowledged or complete
             self.bus.put(self.keys.ack("recorder"), codec.encode_ack("recorder", dict(self.recorder.scored.counts)))
 
     def take_last_words(self) -> None:

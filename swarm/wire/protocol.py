@@ -22,14 +22,17 @@ join truth and poses themselves:
    counted has been scored and published. The status's ``scored`` map says how many records it
    published per robot; since everything the medium publishes leaves on one session, in order,
    a consumer holding the final status has (or is about to have) every record it counts.
-3. A consumer that holds the final status and that many records (:class:`ScoredFixes`
-   ``.complete(status["scored"])``), and needs nothing more through the medium, acknowledges
-   on ``ack/<service>`` with the counts it holds (``codec.encode_ack``).
-4. The medium is told which consumers to wait for (``--ack-from``). After the launcher's
-   shutdown it exits only once every one of them has acknowledged the final counts, or has
-   gone (its liveliness token is gone: a consumer that died is not waited for). No timer
-   bounds this: liveliness does. (A medium that hosts the router also waits for the robots and
-   for the services that did not acknowledge to leave, as they leave through it.)
+3. A consumer answers every final status it receives with the counts it holds
+   (``ack/<service>``, complete or short), and once more when its :class:`ScoredFixes`
+   ``.complete(status["scored"])`` becomes true. A short answer makes the medium send that
+   consumer's missing robots' records again, then the final status: records lost on the way (a
+   router restart drops what is in flight) come again until the answer is complete.
+4. The medium is told which consumers to wait for (``--ack-from``: the recorder; the launcher
+   waits for its own fixes before it sends shutdown). Until every awaited consumer has
+   answered complete, it repeats the final status every STATUS_INTERVAL_S, so that neither end
+   waits for a message the other sent into an outage. After the launcher's shutdown it exits
+   only once every awaited consumer has answered complete, or has gone (its liveliness token is
+   gone: a consumer that died is not waited for). No timer decides the outcome: liveliness does.
 
 :class:`ScoredFixes` is :class:`swarm.core.evaluate.ScoredFixes`.
 """

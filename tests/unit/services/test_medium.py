@@ -186,3 +186,43 @@ def test_elections_skip_agents_that_hold_a_role_or_were_ever_dropped_as_the_prog
     assert members.beacon_holders["B"] == "r3"
     lose(members, "A")
     assert members.beacon_holders["A"] is None  # nobody left to take it
+
+
+class PutsRecorded:
+    """A stand-in bus for the medium's end of the run: it records what is put, in order."""
+
+    hosts_router = False
+
+    def __init__(self) -> None:
+        self.puts: list[tuple[str, bytes]] = []
+
+    def put(self, key: str, payload: bytes) -> None:
+        self.puts.append((key, payload))
+
+
+def test_a_short_acknowledgement_gets_the_lost_records_again_then_the_final_status():
+    from services.medium.medium import Medium
+    from swarm.wire import codec
+    from swarm.wire.keys import Keys
+
+    scenario = load_scenario("demo")
+    bus, keys = PutsRecorded(), Keys("run1")
+    medium = Medium(scenario, "run1", bus, (), None, ack_from=("recorder",))
+    truth = lambda: np.zeros((len(scenario.robots), 4))  # noqa: E731
+    medium.scoring.replied(5, {"r1": Reply("r1", 5, fixes=2)}, truth)
+    medium.scoring.fix(fix("r1", 5, 0), now=5)
+    medium.scoring.fix(fix("r1", 5, 1), now=5)
+    medium._announce_end("finished", "every agent is done", {})
+    records = [p for k, p in bus.puts if k == keys.fix("r1")]
+    assert len(records) == 2
+    # A router restart lost both on the way to the recorder: it answers the final status short.
+    bus.puts.clear()
+    medium._on_ack(keys.ack("recorder"), codec.encode_ack("recorder", {}))
+    assert [k for k, _ in bus.puts] == [keys.fix("r1"), keys.fix("r1"), keys.status]
+    assert [p for _, p in bus.puts[:2]] == records
+    assert codec.decode_status(bus.puts[2][1])["scored"] == {"r1": 2, "r2": 0}
+    assert medium.acks.waiting_for({"recorder"}) == {"recorder"}
+    # Complete now: nothing is sent again, and the medium no longer waits for it.
+    bus.puts.clear()
+    medium._on_ack(keys.ack("recorder"), codec.encode_ack("recorder", {"r1": 2}))
+    assert bus.puts == [] and medium.acks.waiting_for({"recorder"}) == set()
