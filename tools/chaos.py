@@ -31,14 +31,16 @@ After each run it checks invariants (:data:`CHECKS`) and lists every violation:
 
     python tools/chaos.py --runs N [--seed S] [--json PATH]
 
-Measured (this 2-core machine, as root, so with link cuts; ``--runs 10 --seed 100``, 20 s of
-wall time a run): 10 runs, 49 faults (kill 9: the recorder 5 times, beacons 4; pause 8 and
-resume 8; forged 10; garbage 5; restart 3; cut 3 and restore 3), 10 failovers in 8 runs; 1 violation:
-seed 108 (kill C at 478, pause r1 at 1069, forged at 1168, resume r1 at 1484) hangs. r1 took
-C's role, was dropped while paused and r2 took it over; resumed, r1 is let back in as an agent
-(``robot-rejoined``) while it still sends as beacon C (rejected as impersonation), and the
-medium never runs another tick (1494 of ~1600). The same with ``swarm launch`` alone, no
-outside client.
+Measured 2026-12-18 (this 2-core machine, as root, so with link cuts; ``--runs 10 --seed 100``,
+about 20 s of wall time a run): 10 runs, 49 faults (kill 9: the recorder 4 times, beacons 5;
+pause 8 and resume 8; forged 10; garbage 5; router restart 3; cut 3 and restore 3), failovers
+in 8 runs; 0 violations. The outside client was refused in the 6 secured runs and connected in
+the 4 insecure ones (odd seeds on one host), where every injection was rejected and counted.
+Two bugs this campaign found are fixed: an agent that stood in for a beacon, was dropped while
+paused and came back hung the run (seed 108; it is now refused, ``robot-refused``), and a scored
+fix published while the router restarted never reached the launcher, which then waited for it
+while the medium waited for the launcher (seed 109; now a short acknowledgement gets the
+records again).
 
 JSON: ``{"runs": [{"seed", "faults": [{"tick", "action", "target"}], "violations": [...],
 ...}], "skipped_kinds": [...], "skipped_because", "totals": {"runs", "faults", "violations"}}``

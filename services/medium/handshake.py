@@ -35,3 +35,20 @@ class Acknowledgements:
     def waiting_for(self, alive_services: set[str]) -> set[str]:
         """The live consumers that have not acknowledged the final counts."""
         return (self.consumers & alive_services) - self.done()
+
+
+class FixLog:
+    """Every scored fix the medium published, per robot, as the payloads it put: what a consumer
+    that lost some on the way (a router restart drops what is in flight) gets again."""
+
+    def __init__(self) -> None:
+        self._payloads: dict[str, list[bytes]] = {}
+
+    def add(self, robot: str, payload: bytes) -> None:
+        self._payloads.setdefault(robot, []).append(payload)
+
+    def lost_by(self, held: dict[str, int], published: dict[str, int]) -> list[tuple[str, bytes]]:
+        """``(robot, payload)`` of every record of each robot a consumer holding ``held`` lacks
+        some of (all of that robot's: the consumer keeps each once)."""
+        short = sorted(robot for robot, n in published.items() if held.get(robot, 0) < n)
+        return [(robot, payload) for robot in short for payload in self._payloads.get(robot, ())]

@@ -17,11 +17,11 @@ from swarm.wire.keys import KeyExprError, Keys
 
 from services.medium.answers import Answers
 from services.medium.delivery import Delivery
-from services.medium.handshake import Acknowledgements
+from services.medium.handshake import Acknowledgements, FixLog
 from services.medium.membership import Change, Membership
 from services.medium.pacing import TickClock
 from services.medium.scoring import FixScoring
-from services.medium.state import RunState
+from services.medium.state import RunState, end_state
 
 #: Publish the truth every this many ticks (and at every tick with a fix, and the last one).
 TRUTH_EVERY = 10
@@ -54,8 +54,7 @@ class Medium:
         self.done: set[str] = set()
         self.needed: set[str] = set()  # robots whose fresh reply the current tick waits for
         self.acks = Acknowledgements(ack_from)
-        #: Every scored fix published, per robot, to send again to a consumer that lost some.
-        self.published_fixes: dict[str, list[bytes]] = {}
+        self.fix_log = FixLog()
         self._final: tuple[str, str] | None = None  # the final status's state and detail
         self._lock = threading.Lock()  # answers, membership and rejections, shared with callbacks
         #: Hosting the router, the medium outlives the others' shutdown: they need it to leave.
@@ -88,13 +87,12 @@ class Medium:
         self.bus.put(self.keys.event("medium"), codec.encode_event(self.world.tick, kind, robot, text, **extra))
 
     def status(self, state: str, detail: str = "") -> None:
-        payload = codec.encode_status(state, self.world.tick, dict(self.scoring.announced), detail,
-                                      self.scoring.published())
-        self.bus.put(self.keys.status, payload)
+        counted, scored = dict(self.scoring.announced), self.scoring.published()
+        self.bus.put(self.keys.status, codec.encode_status(state, self.world.tick, counted, detail, scored))
 
     def _publish_fix(self, record) -> None:
         payload = codec.encode_fix_record(record)
-        self.published_fixes.setdefault(record.robot, []).append(payload)
+        self.fix_log.add(record.robot, payload)
         self.bus.put(self.keys.fix(record.robot), payload)
 
     # -- what arrives -----------------------------------------------------------------------
@@ -145,13 +143,10 @@ class Medium:
         service, scored = codec.decode_ack(payload)
         self.keys.sender(key, service)
         self.acks.acknowledged(service, scored)
-        short = sorted(r for r, n in self.scoring.published().items() if scored.get(r, 0) < n)
-        if self._final is not None and short:
-            # It lost records on the way (a router restart drops what is in flight): all of those
-            # robots' records again, then the final status, to which it answers again.
-            for robot in short:
-                for record in self.published_fixes.get(robot, ()):
-                    self.bus.put(self.keys.fix(robot), record)
+        lost = self.fix_log.lost_by(scored, self.scoring.published())
+        if self._final is not None and lost:  # on the way (a router restart): again, then the status
+            for robot, record in lost:
+                self.bus.put(self.keys.fix(robot), record)
             self.status(*self._final)
 
     def _on_liveliness(self, key: str, alive: bool) -> None:
@@ -235,10 +230,8 @@ class Medium:
         return ExitCode.OK
 
     def _repeat_final_status(self) -> None:
-        """While an awaited consumer has not acknowledged, say the final status again (at most
-        every STATUS_INTERVAL_S): a status or an acknowledgement lost on the way (a router
-        restart) would otherwise leave both ends waiting for the other. Each time, a consumer
-        that lacks records says so and gets them again (:meth:`_on_ack`)."""
+        """Until the awaited consumers answer complete, the final status again (every
+        STATUS_INTERVAL_S): else a status or an answer lost in an outage leaves both waiting."""
         if self.acks.waiting_for(self.members.alive_services) and self.clock.status_due():
             self.status(*self._final)
 
@@ -275,7 +268,7 @@ class Medium:
             self.clock.answered(time.perf_counter() - sent)
             replies = self._take_replies(tick, fresh)
             if self._finishing(tick):
-                return self._end_state(tick)
+                return end_state(self.members.live_agents, self.done, tick, self.scenario.max_ticks)
             inboxes = self.world.step(replies)
             for robot, command in self.world.clamped:
                 self.rejections.reject("command", f"{robot} commanded (v, omega) = {command}: clamped to the scenario's limits")
@@ -317,16 +310,6 @@ class Medium:
     def _finishing(self, tick: int) -> bool:
         """Whether the run ends with ``tick``: every live agent done, or ``max_ticks``."""
         return self.members.live_agents <= self.done or tick + 1 >= self.scenario.max_ticks
-
-    def _end_state(self, tick: int) -> tuple[str, str]:
-        live_agents = self.members.live_agents
-        state, detail = "finished", "every agent is done" if live_agents else "no agent left"
-        if tick + 1 >= self.scenario.max_ticks and not live_agents <= self.done:
-            state = "incomplete"
-            detail = f"max_ticks {self.scenario.max_ticks} reached with {len(live_agents - self.done)} of {len(live_agents)} agents not done"
-        if not live_agents:
-            state = "aborted"  # nobody finished the job (or they were all told to stop)
-        return state, detail
 
     def _announce_end(self, state: str, detail: str, timing: dict) -> None:
         """The closing event (with the ticks' ``timing``) and the final status, after every fix

@@ -56,3 +56,15 @@ class RunState(Enum):
     def on_released(self) -> "RunState":
         """Every awaited consumer acknowledged (or went) and nobody needs the router any more."""
         return RunState.EXITING if self is RunState.LEAVING else self
+
+
+def end_state(live_agents: set[str], done: set[str], tick: int, max_ticks: int) -> tuple[str, str]:
+    """How a run that ends with ``tick`` ended, and why: ``finished`` (every live agent done),
+    ``incomplete`` (``max_ticks`` came first) or ``aborted`` (no agent left to finish the job)."""
+    state, detail = "finished", "every agent is done" if live_agents else "no agent left"
+    if tick + 1 >= max_ticks and not live_agents <= done:
+        state = "incomplete"
+        detail = f"max_ticks {max_ticks} reached with {len(live_agents - done)} of {len(live_agents)} agents not done"
+    if not live_agents:
+        state = "aborted"  # nobody finished the job (or they were all told to stop)
+    return state, detail
