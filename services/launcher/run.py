@@ -300,7 +300,10 @@ class Launcher:
         self._acknowledge()
 
     def _acknowledge(self) -> None:
-        """Tell the medium which scored fixes the launcher holds (``ack/launcher``)."""
+        """Tell the medium which scored fixes the launcher holds (``ack/launcher``), while the
+        launcher's session is open (a final status may still be in the mailbox after it closed)."""
+        if self.bus is None or self.bus.closed:
+            return
         self.bus.put(self.keys.ack("launcher"), codec.encode_ack("launcher", dict(self.scorer.counts)))
 
     def signal(self, name: str, signum: int) -> None:
