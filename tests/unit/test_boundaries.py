@@ -7,6 +7,7 @@ pulls in ``tempfile``, ``shutil``, ``bz2`` and ``lzma``.
 
 import ast
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -161,10 +162,22 @@ def test_exit_codes_are_defined_once():
     assert elsewhere == []
 
 
+#: A file named in text: a path going up (``../x``) or any name ending in ``.md``.
+FILE_REFERENCE = re.compile(r"(?<![\w/.:-])((?:\.\./)+[\w./-]+|[\w./-]*\w\.md)\b")
+
+
 def test_no_file_refers_to_a_file_outside_the_project():
-    outside = ("DESIGN.md", "library-facts", "../shared")
+    """Every markdown file a source, test or document names exists in the repository (by its
+    path, or by its name for a bare one), and nothing points above the repository."""
     files = [p for d in ("swarm", "services", "tools", "tests", "docs", "configs") for p in (ROOT / d).rglob("*")
              if p.is_file() and p.suffix in {".py", ".md", ".toml"}] + [ROOT / "README.md", ROOT / "pyproject.toml"]
-    hits = [f"{p.relative_to(ROOT)}: {word}" for p in files if p != Path(__file__)
-            for word in outside if word in p.read_text()]
-    assert hits == []
+    names = {p.name for p in ROOT.rglob("*.md")}
+    missing = []
+    for path in files:
+        for reference in FILE_REFERENCE.findall(path.read_text()):
+            inside = (path.parent / reference).resolve()
+            if reference.startswith("../") and not inside.is_relative_to(ROOT):
+                missing.append(f"{path.relative_to(ROOT)}: {reference}")
+            elif reference.endswith(".md") and Path(reference).name not in names:
+                missing.append(f"{path.relative_to(ROOT)}: {reference}")
+    assert missing == []

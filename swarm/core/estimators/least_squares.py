@@ -72,6 +72,16 @@ class Solution:
     iterations: int
 
 
+#: A step below ``STEP_TOLERANCE * (1 + |params|_inf)`` (the parameters' units) ends a solve, and
+#: so does one whose squared length in standard deviations, ``step^T J^T W J step``, is below
+#: ``INFORMATION_TOLERANCE`` (a flat likelihood valley converges slowly in metres): both far below
+#: any error the noise leaves.
+STEP_TOLERANCE = 1e-12
+INFORMATION_TOLERANCE = 1e-14
+#: Relative step of the central differences for the predictions' second derivatives.
+HESSIAN_STEP = 1e-5
+
+
 def levenberg_marquardt(
     predict: Predict,
     observed: np.ndarray,
@@ -119,7 +129,7 @@ def levenberg_marquardt(
     return Solution(params, f, jac, cost, converged, iterations)
 
 
-def curvature_by_differences(predict: Predict, params: np.ndarray, relative_step: float = 1e-5) -> np.ndarray:
+def curvature_by_differences(predict: Predict, params: np.ndarray, relative_step: float = HESSIAN_STEP) -> np.ndarray:
     """The predictions' second derivatives ``d^2 f_i / dtheta^2`` (P, m, n, n) by central
     differences of the analytic Jacobian, each parameter stepped by ``relative_step`` times
     ``max(1, |theta_k|)``, symmetrized."""

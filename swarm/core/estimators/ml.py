@@ -132,19 +132,18 @@ from swarm.core.estimators.base import (
     is_noise_free,
     range_weights,
 )
-from swarm.core.estimators.least_squares import curvature_by_differences, levenberg_marquardt
+from swarm.core.estimators.least_squares import (
+    HESSIAN_STEP,
+    INFORMATION_TOLERANCE,
+    STEP_TOLERANCE,
+    curvature_by_differences,
+    levenberg_marquardt,
+)
 from swarm.core.estimators.paper import robocentric_position
 
 METHOD = "ml"
 #: Iteration cap per fit (a fit that reaches it is restarted, then fails as "not-converged").
 MAX_ITERATIONS = 200
-#: A step below ``STEP_TOLERANCE * (1 + |params|_inf)`` metres ends the iteration, and so does
-#: one whose squared length in standard deviations, ``step^T J^T W J step``, is below
-#: ``MAHALANOBIS_TOLERANCE`` (a flat likelihood valley converges slowly in metres).
-STEP_TOLERANCE = 1e-12
-MAHALANOBIS_TOLERANCE = 1e-14
-#: Relative step of the central differences for the ranges' second derivatives.
-HESSIAN_STEP = 1e-5
 #: Bearings of the ring of restart points.
 RING_STARTS = 12
 #: Restart when the cost exceeds the chi-square(m - n) quantile at this many standard normal
@@ -352,7 +351,7 @@ def _levenberg_marquardt(mode, receivers, ranges, counts, model, start, heights,
         curvature=lambda params: curvature_by_differences(predict, params, HESSIAN_STEP),
         max_iterations=MAX_ITERATIONS,
         step_tolerance=STEP_TOLERANCE,
-        information_tolerance=None if is_noise_free(model) else MAHALANOBIS_TOLERANCE,
+        information_tolerance=None if is_noise_free(model) else INFORMATION_TOLERANCE,
     )
     return solution.params, solution.cost, solution.converged, solution.iterations
 

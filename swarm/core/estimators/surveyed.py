@@ -47,18 +47,18 @@ from swarm.core.estimators.base import (
     is_noise_free,
     range_weights,
 )
-from swarm.core.estimators.least_squares import curvature_by_differences, levenberg_marquardt
+from swarm.core.estimators.least_squares import (
+    HESSIAN_STEP,
+    INFORMATION_TOLERANCE,
+    STEP_TOLERANCE,
+    curvature_by_differences,
+    levenberg_marquardt,
+)
 
 METHOD = "surveyed"
 #: Levenberg-Marquardt iterations before a solve counts as not converged. At sigma_dB = 6 a few
 #: fixes in a thousand need 50-100 (the bench); none of its 24,000 needs more than 100.
 MAX_ITERATIONS = 200
-STEP_TOLERANCE = 1e-12
-#: Relative step of the central differences for the ranges' second derivatives.
-HESSIAN_STEP = 1e-5
-#: A step whose squared length in standard deviations, ``step^T J^T W J step``, is below this
-#: also ends the solve: far below any error the noise leaves.
-INFORMATION_TOLERANCE = 1e-14
 #: How far (in standard deviations of a standard normal) the fit's chi-square statistic may lie
 #: before the readings count as inconsistent with the announced coordinates: 6 sigma, about
 #: one correct fix in a billion (the bench's 24,000 fixes at up to 50 % and 6 dB have none).
