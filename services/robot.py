@@ -1,16 +1,25 @@
 """The robot process: a thin shell that moves messages between Zenoh and a robot program.
 
-It asks the medium for its :class:`RobotSpec`, then for every batch of inboxes on its rx key
-(one per tick it was asked, or the ticks it had committed to) steps the program through each,
-publishes any fix (``pose/<id>``) and events, checks the program kept its commitment, and
-answers the last tick with its bursts (``tx/<channel>/<id>``) and reply (``reply/<id>``).
-It subscribes to nothing else but the run's control key and the medium's liveliness: ground
-truth never reaches it, by wiring.
+It asks the medium for its :class:`RobotSpec`, makes its program (:class:`ProgramHost`: the
+built-in of its role or the user's), then for every batch of inboxes on its rx key (one per
+tick it was asked, or the ticks it had committed to) steps the program through each, publishes
+any fix (``pose/<id>``) and events, and answers the last tick with its bursts
+(``tx/<channel>/<id>``) and reply (``reply/<id>``). It subscribes to nothing else but the
+run's control key and the medium's liveliness: ground truth never reaches it, by wiring.
+
+A program that raises ends the process with the traceback in its log (exit 7); one whose
+``step`` runs past ``spec.step_timeout_s`` is taken for hung: the process logs where it hangs
+and exits at once, so its liveliness token goes and the swarm drops it as a frozen robot.
 """
 
 from __future__ import annotations
 
+import logging
+import os
+import sys
+import threading
 import time
+import traceback
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -21,7 +30,8 @@ from swarm.wire.keys import Keys
 from swarm.wire.protocol import RESEND_BATCHES
 from swarm.runtime.process import Mailbox, Rejections, setup_logging, stop_on_signals
 from swarm.core.messages import Inbox, Reply
-from swarm.core.programs import make_program
+from swarm.core.plugins import PluginError
+from swarm.core.programs import ProgramHost
 
 #: How long a robot waits for a medium it lost sight of before it stops, seconds.
 MEDIUM_GRACE_S = 10.0
@@ -89,7 +99,16 @@ def run_robot(
         if spec is None:
             log.error("the medium has no spec for %r", robot_id)
             return ExitCode.NO_SPEC
-        robot = Robot(keys, robot_id, make_program(spec), bus, mailbox, log)
+        rejections = Rejections(log)
+        try:
+            host = ProgramHost(spec, on_refusal=rejections.reject)
+        except PluginError as exc:
+            log.error("cannot load its program %s: %s", spec.program, exc)
+            return ExitCode.PROGRAM_FAILED
+        except Exception:
+            log.exception("its program %s failed to start", spec.program)
+            return ExitCode.PROGRAM_FAILED
+        robot = Robot(keys, robot_id, host, bus, mailbox, log, rejections)
         robot.declare()
         log.info("ready as %s", spec.role)
         code = robot.serve(medium_grace_s)
@@ -106,14 +125,19 @@ class Robot:
     (:meth:`serve`) handles, and which decides the exit code.
     """
 
-    def __init__(self, keys: Keys, robot_id: str, program, bus: Bus, mailbox: Mailbox, log) -> None:
+    def __init__(self, keys: Keys, robot_id: str, host: ProgramHost, bus: Bus, mailbox: Mailbox, log,
+                 rejections: Rejections | None = None) -> None:
         self.keys = keys
         self.id = robot_id
-        self.program = program
+        self.host = host
         self.bus = bus
         self.mailbox = mailbox
         self.log = log
-        self.rejections = Rejections(log)
+        self.rejections = rejections or Rejections(log)
+        # When the step under way started (None between steps) and on which thread: a step
+        # that runs past the spec's timeout is a hung program (serve).
+        self.stepping_since: float | None = None
+        self.stepping_thread: int | None = None
         self.expected_tick = 0  # the first tick of the next batch to run
         self.outbox = Outbox()
         self.batch_ends: deque[int] = deque(maxlen=RESEND_BATCHES)  # last ticks of recent batches
@@ -185,16 +209,16 @@ class Robot:
             return
         self.expected_tick = inboxes[-1].tick + 1
         self.batch_ends.append(inboxes[-1].tick)
+        self.stepping_thread = threading.get_ident()
         for inbox in inboxes:
-            step = self.program.step(inbox)
+            self.stepping_since = time.monotonic()
+            step = self.host.step(inbox)
+            self.stepping_since = None
             self._publish(inbox.tick, step)
-            if inbox is not inboxes[-1] or not answer:
-                # A tick it committed to: the medium already acted on its standing reply.
-                promise = self.standing
-                if promise is None or promise.committed_until < inbox.tick or not step.reply.acts_as(promise):
-                    raise RuntimeError(f"the program broke its commitment at tick {inbox.tick}")
-                continue
-            self._answer(inbox.tick, step.reply)
+            if inbox is inboxes[-1] and answer:
+                self._answer(inbox.tick, step.reply)
+            # Else a tick it committed to: the medium already acted on its standing reply, and
+            # the host keeps the program to it (a changed action is refused).
 
     def _publish(self, tick: int, step) -> None:
         """A step's fix (kept to send again) and events."""
@@ -224,6 +248,7 @@ class Robot:
         medium_lost_at = None
         while True:
             item = self.mailbox.take(timeout_s=0.5)
+            self._check_hung()
             if medium_lost_at is not None and time.monotonic() - medium_lost_at > medium_grace_s:
                 self.log.error("the medium has been gone for %.0f s; stopping", medium_grace_s)
                 return ExitCode.MEDIUM_LOST
@@ -244,6 +269,20 @@ class Robot:
                     medium_lost_at = None
                     self.outbox.resend(self.bus)
 
+    def _check_hung(self) -> None:
+        """End the process at once if the program's step has run past its timeout: the thread
+        it hangs on cannot be stopped, and a clean close would wait for it."""
+        since, timeout = self.stepping_since, self.host.spec.step_timeout_s
+        if since is None or time.monotonic() - since <= timeout:
+            return
+        frame = sys._current_frames().get(self.stepping_thread)
+        where = "".join(traceback.format_stack(frame)) if frame is not None else "(its stack is gone)\n"
+        self.log.error("the robot program hung: its step has run for more than %.1f s; it is at\n%s", timeout, where)
+        self.bus.put(self.keys.event(self.id), codec.encode_event(
+            self.expected_tick, "program-hung", self.id, f"step ran for more than {timeout:.1f} s; leaving the swarm"))
+        logging.shutdown()
+        os._exit(ExitCode.PROGRAM_FAILED)
+
     def _told_to_stop(self, payload: bytes) -> bool:
         try:
             return codec.decode_control(payload) == "shutdown"
@@ -254,9 +293,9 @@ class Robot:
     def report_rejections(self) -> None:
         """Publish what it rejected, per kind (never silent: the launcher and the recorder
         collect these)."""
-        counts = dict(self.rejections.counts)
-        if self.program.rejected_readings:
-            counts["bad-reading"] = self.program.rejected_readings
+        counts = dict(self.rejections.counts)  # the host's refusals included (on_refusal)
+        if self.host.rejected_readings:
+            counts["bad-reading"] = self.host.rejected_readings
         if counts:
             self.bus.put(self.keys.event(self.id), codec.encode_event(
                 self.expected_tick, "rejections", self.id, f"{sum(counts.values())} inputs rejected", rejections=counts))

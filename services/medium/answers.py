@@ -131,12 +131,19 @@ class Answers:
             self.rejections.reject("mismatch", f"tx on {key} claims channel {burst.channel}")
         elif burst.channel not in self.scenario.channels or any(s >= self.scenario.slots_per_tick for s in burst.slots):
             self.rejections.reject("field", f"tx of {robot}: channel {burst.channel} or slots {burst.slots} out of range")
-        elif burst.kind not in ("beacon", "chatter"):
-            self.rejections.reject("field", f"tx of {robot}: kind {burst.kind!r} is neither beacon nor chatter")
+        elif burst.kind not in ("beacon", "message"):
+            self.rejections.reject("field", f"tx of {robot}: kind {burst.kind!r} is neither beacon nor message")
         elif burst.kind == "beacon" and holder != robot:
             self.rejections.reject("impersonation", f"tx of {robot} as beacon {burst.role!r}, held by {holder!r}")
+        elif burst.kind == "beacon" and burst.payload is not None:
+            self.rejections.reject("field", f"beacon tx of {robot} carries a payload")
         elif burst.kind != "beacon" and (burst.role or burst.coordinates is not None or burst.ranges is not None):
             self.rejections.reject("impersonation", f"{burst.kind} tx of {robot} carries a beacon's role or coordinates")
+        elif burst.kind == "message" and (burst.payload is None or len(burst.slots) != 1):
+            self.rejections.reject("field", f"message tx of {robot}: a message is one packet with a payload")
+        elif burst.kind == "message" and len(burst.payload) > self.scenario.messages.max_bytes:
+            self.rejections.reject("oversize-message", f"message tx of {robot}: {len(burst.payload)} bytes "
+                                   f"> messages.max_bytes = {self.scenario.messages.max_bytes}")
         else:
             return True
         return False

@@ -87,8 +87,8 @@ class Medium:
         self.bus.put(self.keys.event("medium"), codec.encode_event(self.world.tick, kind, robot, text, **extra))
 
     def status(self, state: str, detail: str = "") -> None:
-        counted, scored = dict(self.scoring.announced), self.scoring.published()
-        self.bus.put(self.keys.status, codec.encode_status(state, self.world.tick, counted, detail, scored))
+        counted, scored, links = dict(self.scoring.announced), self.scoring.published(), self.world.message_links
+        self.bus.put(self.keys.status, codec.encode_status(state, self.world.tick, counted, detail, scored, links))
 
     def _publish_fix(self, record) -> None:
         payload = codec.encode_fix_record(record)

@@ -5,7 +5,8 @@ from __future__ import annotations
 import time
 from enum import Enum
 
-from swarm.core.scenario import Scenario
+from swarm.core.plugins import load_localizer, needs_beacon_coordinates
+from swarm.core.scenario import BUILTIN_PROGRAMS, Scenario
 
 
 class Change(Enum):
@@ -47,6 +48,11 @@ class Membership:
         self.stood_in: dict[str, str] = {}  # agent -> the beacon role it held when dropped
         self.grace_s = scenario.reconnect_grace_ms / 1000.0
         self.going: dict[str, float] = {}  # robot -> when its token went (monotonic seconds)
+        # The built-in agents elect a stand-in for a lost beacon when they localize against the
+        # beacons' coordinates (swarm.core.programs); a swarm of other programs elects nobody.
+        self.elects = (needs_beacon_coordinates(load_localizer(scenario.agent.localizer))
+                       and all(scenario.program_of(r)[0] == BUILTIN_PROGRAMS["agent"] for r in scenario.robots
+                               if r.role == "agent"))
         #: Who may send as each beacon role: its scenario robot, then whom the agents elect when
         #: it is lost (swarm.core.programs: the live agent with the smallest id, surveyed runs only).
         self.beacon_holders: dict[str, str | None] = {r.role[-1]: r.id for r in scenario.robots if r.role != "agent"}
@@ -94,7 +100,7 @@ class Membership:
                 if name in self.agents:
                     self.stood_in[name] = role
                 candidates = self.agents - self.dropped - set(self.beacon_holders.values())
-                electing = self.scenario.agent.localizer == "surveyed" and candidates
+                electing = self.elects and candidates
                 self.beacon_holders[role] = min(candidates) if electing else None
 
     def expired(self) -> list[str]:

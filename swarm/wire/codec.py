@@ -21,7 +21,7 @@ from swarm.core.estimators import Fix
 from swarm.core.evaluate import FixRecord
 from swarm.core.messages import Burst, Inbox, PublishedFix, Reply, RobotSpec, Source
 
-VERSION = 2
+VERSION = 3
 #: Largest payload any process accepts, bytes: far above any real message, far below harm.
 MAX_PAYLOAD = 4 * 1024 * 1024
 #: Most axes of an array in a payload (readings and poses are 2-D).
@@ -108,7 +108,8 @@ def _inbox_body(inbox: Inbox) -> dict:
     return {
         "tick": inbox.tick,
         "ch": inbox.channel,
-        "src": [list(s) for s in inbox.sources],
+        # A run is [sender, role, count], and a data message's [sender, role, count, payload].
+        "src": [list(s) if s.payload is not None else [s.sender, s.role, s.count] for s in inbox.sources],
         "rd": readings.tobytes(),
         "shape": list(readings.shape),
         "coords": {r: list(c) for r, c in inbox.coordinates.items()},
@@ -135,9 +136,10 @@ def _inbox_from(d: dict) -> Inbox:
     readings = _array(d, "rd", "shape")
     sources = []
     for entry in _field(d, "src", list):
-        if not (isinstance(entry, list) and len(entry) == 3 and isinstance(entry[0], str) and isinstance(entry[1], str)
-                and isinstance(entry[2], int) and not isinstance(entry[2], bool) and entry[2] >= 0):
-            raise CodecError("field", "src: expected [sender, role, count] runs")
+        if not (isinstance(entry, list) and len(entry) in (3, 4) and isinstance(entry[0], str) and isinstance(entry[1], str)
+                and isinstance(entry[2], int) and not isinstance(entry[2], bool) and entry[2] >= 0
+                and (len(entry) == 3 or isinstance(entry[3], bytes))):
+            raise CodecError("field", "src: expected [sender, role, count] runs or [sender, role, count, payload] messages")
         sources.append(Source(*entry))
     if readings.ndim != 2 or sum(s.count for s in sources) != readings.shape[0]:
         raise CodecError("field", "rd: rows do not match the sources' packet counts")
@@ -224,6 +226,7 @@ def encode_burst(robot: str, tick: int, seq: int, burst: Burst) -> bytes:
             "role": burst.role,
             "coords": None if burst.coordinates is None else list(burst.coordinates),
             "ranges": None if burst.ranges is None else list(burst.ranges),
+            "data": burst.payload,
         },
     )
 
@@ -244,6 +247,7 @@ def decode_burst(payload: bytes) -> tuple[str, int, int, Burst]:
         role=_field(d, "role", str),
         coordinates=None if coords is None else _floats(coords, "coords", 3),
         ranges=None if ranges is None else _floats(ranges, "ranges", 3),
+        payload=_field(d, "data", bytes, optional=True),
     )
     seq = _field(d, "seq", int)
     if seq < 0:
@@ -408,24 +412,38 @@ def decode_spec(payload: bytes) -> RobotSpec:
 
 
 def encode_status(state: str, tick: int, fixes: dict[str, int], detail: str = "",
-                  scored: dict[str, int] | None = None) -> bytes:
+                  scored: dict[str, int] | None = None, links: dict[tuple[str, str], int] | None = None) -> bytes:
     """The medium's progress: ``fixes`` per robot as its replies counted them, ``scored`` the
-    scored fixes it published per robot (final once ``state`` is an end state)."""
+    scored fixes it published per robot, ``links`` the data messages delivered so far per
+    ``(sender, receiver)`` (final once ``state`` is an end state)."""
     body = {"state": state, "tick": tick, "fixes": fixes, "detail": detail}
     if scored is not None:
         body["scored"] = dict(scored)
+    if links:
+        body["links"] = [[sender, receiver, count] for (sender, receiver), count in sorted(links.items())]
     return _pack("status", body)
 
 
+def _links(d: dict) -> dict[tuple[str, str], int]:
+    links = {}
+    for entry in _field(d, "links", list):
+        if not (isinstance(entry, list) and len(entry) == 3 and isinstance(entry[0], str) and isinstance(entry[1], str)
+                and isinstance(entry[2], int) and not isinstance(entry[2], bool) and entry[2] >= 0):
+            raise CodecError("field", "links: expected [sender, receiver, count] entries")
+        links[entry[0], entry[1]] = entry[2]
+    return links
+
+
 def decode_status(payload: bytes) -> dict:
-    """``{"state", "tick", "fixes", "detail", "scored"}`` (``scored`` empty when not sent)."""
+    """``{"state", "tick", "fixes", "detail", "scored", "links"}`` (``scored`` and ``links``
+    empty when not sent)."""
     d = unpack(payload, "status")
     fixes = _field(d, "fixes", dict)
     if not all(isinstance(k, str) and isinstance(v, int) for k, v in fixes.items()):
         raise CodecError("field", "fixes: expected robot -> count")
     scored = _counts(d, "scored") if "scored" in d else {}
     return {"state": _field(d, "state", str), "tick": _field(d, "tick", int), "fixes": fixes,
-            "detail": _field(d, "detail", str), "scored": scored}
+            "detail": _field(d, "detail", str), "scored": scored, "links": _links(d) if "links" in d else {}}
 
 
 def encode_event(tick: int, kind: str, robot: str, text: str, **extra: Any) -> bytes:

@@ -20,7 +20,9 @@ LOCALIZERS = ("paper", "ml", "surveyed")
 
 
 def get_estimator(name: str) -> Estimator:
-    """The estimator called ``name`` (one of :data:`LOCALIZERS`): its module's ``estimate``."""
+    """The estimator called ``name`` (one of :data:`LOCALIZERS`): its module's ``estimate``.
+    Scenarios find localizers through :func:`swarm.core.plugins.load_localizer`, which also
+    knows installed and ``module:function`` ones."""
     if name not in LOCALIZERS:
         raise ValueError(f"unknown localizer {name!r}; known: {sorted(LOCALIZERS)}")
     return importlib.import_module(f"{__name__}.{name}").estimate

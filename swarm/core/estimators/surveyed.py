@@ -281,3 +281,7 @@ def _fix_from(model, theta: np.ndarray, d: np.ndarray, jac: np.ndarray, counts: 
     if not (np.all(np.isfinite(position)) and np.isfinite(heading) and np.all(np.isfinite(covariance))):
         return Fix.failed(METHOD, "not-converged")
     return Fix(method=METHOD, position=position, heading=heading, covariance=covariance)
+
+
+#: It solves against the coordinates the surveyed beacons announce (swarm.core.plugins).
+estimate.needs_beacon_coordinates = True

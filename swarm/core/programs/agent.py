@@ -8,10 +8,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from swarm.core.estimators import BEACON_ROLES, Fix, Measurement, get_estimator
-from swarm.core.messages import FOREVER, RADIO_OFF, Burst, Inbox, PublishedFix, Reply, RobotSpec
+from swarm.core.estimators import BEACON_ROLES, Fix, Measurement
+from swarm.core.messages import FOREVER, Burst, Inbox, RobotSpec
+from swarm.core.plugins import load_localizer, needs_beacon_coordinates
+from swarm.core.programs.api import Action, Program
 from swarm.core.programs.beacon import BeaconProgram
-from swarm.core.programs.common import Accumulator, Step, runs_of
+from swarm.core.programs.common import Accumulator
 from swarm.core.rng import Stream, name_word
 from swarm.core.scenario import signal_model
 
@@ -31,18 +33,21 @@ class AgentState:
     dead_reckoning: np.ndarray | None = None  # (x, y, z, heading): last fix + odometry since
 
 
-class AgentProgram:
-    """An agent runs the paper's protocol: tune, collect, fix, move."""
+class AgentProgram(Program):
+    """An agent runs the paper's protocol: tune, collect, fix, move (module docstring of
+    :mod:`swarm.core.programs`). It commits to every tick it knows the outcome of: until the
+    beacon it listens to cannot have sent enough packets, to the end of a motion segment, and
+    for good once done."""
 
     def __init__(self, spec: RobotSpec) -> None:
         if spec.role != "agent":
             raise ValueError(f"{spec.id}: not an agent")
-        self.spec = spec
+        super().__init__(spec)
         self.layout = spec.layout
         self.model = signal_model(spec.radio, spec.beacons.tx_power)  # it ranges the beacons
-        self.estimator = get_estimator(spec.agent.localizer)
+        self.estimator = load_localizer(spec.agent.localizer)
         self.state = AgentState(accumulators={r: Accumulator.empty(self.layout.size) for r in BEACON_ROLES})
-        self._needs_coordinates = spec.agent.localizer == "surveyed"
+        self._needs_coordinates = needs_beacon_coordinates(self.estimator)
         self.live_agents = set(spec.agents)
         self.live_beacons = dict(spec.beacon_ids)
         #: Set when this agent won an election: the beacon program it becomes.
@@ -51,6 +56,7 @@ class AgentProgram:
         self._motion = Stream(spec.seed, "motion")
         self._chatter = Stream(spec.seed, "chatter")
         self._last_command = (0.0, 0.0)
+        self._committed_until = -1  # the last tick its last action stands for
 
     @property
     def done(self) -> bool:
@@ -63,9 +69,9 @@ class AgentProgram:
         the beacon it may have become."""
         return self.state.rejected_readings + (self.successor.rejected_readings if self.successor else 0)
 
-    def step(self, inbox: Inbox) -> Step:
+    def step(self, inbox: Inbox) -> Action | None:
         """Consume one tick's readings; decide this tick's channel, motion and transmissions."""
-        state, pose = self.state, None
+        state, fix = self.state, None
         if state.dead_reckoning is not None and inbox.odometry != (0.0, 0.0):
             # The world's motion model: x += d cos(h), y += d sin(h), then h += dh.
             distance, turn = inbox.odometry
@@ -74,12 +80,11 @@ class AgentProgram:
             state.dead_reckoning[3] += turn
         events = self._membership(inbox.lost) if inbox.lost else ()
         if self.successor is not None:
-            step = self.successor.step(inbox)
-            return Step(step.reply, None, events + step.events)
+            action = self.successor.step(inbox)  # never None on a tick with events (one with lost robots)
+            return dataclasses.replace(action, events=events + action.events) if events else action
         if state.frame_lost is not None and state.phase != "done":
             # Say it once, as a fix that failed, and stop: any later fix would be in another frame.
-            lost = Fix.failed(self.spec.agent.localizer, "frame-lost", f"beacon {state.frame_lost} is gone")
-            pose = PublishedFix(self.spec.id, inbox.tick, state.fixes, lost)
+            fix = Fix.failed(self.spec.agent.localizer, "frame-lost", f"beacon {state.frame_lost} is gone")
             state.fixes += 1
             state.phase, state.plan = "done", []
         if state.phase == "measure":
@@ -88,20 +93,20 @@ class AgentProgram:
             if acc.count.min() >= self.spec.agent.packets_per_source:
                 state.target += 1
                 if state.target == len(BEACON_ROLES):
-                    pose = self._fix(inbox.tick)
-        command, channel = (0.0, 0.0), RADIO_OFF
+                    fix = self._fix()
+        command, channel = (0.0, 0.0), None
         if state.phase == "move":  # the radio stays off for every tick the robot moves in
             command = self._next_command()
         elif state.phase == "measure":
             channel = self.spec.beacon_channels[BEACON_ROLES[state.target]]
-        reply = Reply(
-            self.spec.id, inbox.tick, channel, self._chatter_bursts(inbox.tick), command, state.fixes, self.done,
-            until=self._until(inbox.tick, moving=command != (0.0, 0.0)),
-        )
-        return Step(reply, pose, events)
+        if inbox.tick <= self._committed_until and fix is None and not events:
+            return None  # the same channel, packets and command as committed
+        self._committed_until = self._until(inbox.tick, moving=command != (0.0, 0.0))
+        return Action(listen=channel, drive=command, transmit=self._chatter_bursts(inbox.tick), pose=fix,
+                      until=self._committed_until, done=self.done, events=events)
 
     def _until(self, tick: int, moving: bool) -> int:
-        """The last tick this tick's actions are sure to stand for (see :class:`Reply`)."""
+        """The last tick this tick's actions are sure to stand for (see :class:`~swarm.core.programs.api.Action`)."""
         state = self.state
         if self.spec.chatter.enabled and self.spec.chatter.rate_hz > 0.0:
             return tick  # chatter is random per tick
@@ -157,11 +162,11 @@ class AgentProgram:
         if self._needs_coordinates and role not in inbox.coordinates:
             return  # the beacons are still surveying: these packets cannot be used yet
         acc = self.state.accumulators[role]
-        self.state.rejected_readings += acc.add(runs_of(inbox, role))
+        self.state.rejected_readings += acc.add(inbox.packets(role=role))
         if role in inbox.coordinates:
             acc.coordinates = inbox.coordinates[role]
 
-    def _fix(self, tick: int) -> PublishedFix:
+    def _fix(self) -> Fix:
         state = self.state
         measurement = Measurement(
             layout=self.layout,
@@ -170,7 +175,6 @@ class AgentProgram:
             min_packets=self.spec.agent.packets_per_source,
         )
         fix = self.estimator(measurement, planar=self.spec.agent.planar)
-        reply = PublishedFix(self.spec.id, tick, state.fixes, fix)
         state.fixes += 1
         state.last_fix = fix
         if fix.ok:
@@ -182,7 +186,7 @@ class AgentProgram:
         else:
             state.plan = self._plan_motion(fix, state.fixes)
             state.phase = "move" if state.plan else "measure"
-        return reply
+        return fix
 
     def _plan_motion(self, fix: Fix, fix_index: int) -> list[tuple[float, float, int]]:
         """Segments ``(v, omega, ticks)`` to drive after fix number ``fix_index``."""
@@ -226,7 +230,7 @@ class AgentProgram:
         channels = chatter.channels or self.spec.channels
         channel = channels[min(int(u[1] * len(channels)), len(channels) - 1)]
         slot = min(int(u[2] * self.spec.slots_per_tick), self.spec.slots_per_tick - 1)
-        return (Burst(channel, (slot,), "chatter"),)
+        return (Burst.message(channel, b"", slot),)
 
 
 def _segments(turn: float, distance: float, motion, dt: float) -> list[tuple[float, float, int]]:

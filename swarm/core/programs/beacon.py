@@ -8,26 +8,28 @@ import math
 import numpy as np
 
 from swarm.core.estimators import BEACON_ROLES, Measurement, get_estimator
-from swarm.core.messages import FOREVER, RADIO_OFF, Burst, Inbox, Reply, RobotSpec
-from swarm.core.programs.common import Accumulator, Step, packets_in_tick, runs_of
+from swarm.core.messages import FOREVER, Burst, Inbox, RobotSpec
+from swarm.core.programs.api import Action, Program
+from swarm.core.programs.common import Accumulator, packets_in_tick
 from swarm.core.scenario import BEACON_ROLE_NAMES, signal_model
 from swarm.core.survey import SurveyError, beacon_coordinates
 
 
-class BeaconProgram:
+class BeaconProgram(Program):
     """A beacon stands still and transmits its role on its own channel every tick.
 
     With ``beacons.survey`` it first surveys (:mod:`swarm.core.survey`): it tunes to each other
     beacon's channel in turn and averages ``survey_packets`` packets at its centre receiver
     ("measure"), then announces its two ranges in its packets and listens until it has heard
     both others' ranges ("share"); from then on every packet carries its global coordinates.
-    It transmits throughout (a separate transceiver from its receivers).
+    It transmits throughout (a separate transceiver from its receivers). Once serving at a whole
+    number of packets per tick it commits for good (``until=FOREVER``) and answers ``None``.
     """
 
     def __init__(self, spec: RobotSpec, prior: np.ndarray | None = None) -> None:
         if spec.role not in BEACON_ROLE_NAMES or spec.channel is None:
             raise ValueError(f"{spec.id}: a beacon needs a beacon role and a channel")
-        self.spec = spec
+        super().__init__(spec)
         self.role = spec.role[-1]
         self.others = [r for r in BEACON_ROLES if r != self.role]
         self.coordinates: tuple[float, float, float] | None = None
@@ -40,8 +42,8 @@ class BeaconProgram:
         self._heard: dict[str, tuple[float, float, float]] = {}
         #: Why the survey failed, if it did (the beacon then serves without coordinates).
         self.survey_failure: str | None = None
-        #: Readings it could not use (NaN, infinite or of the wrong shape).
-        self.rejected_readings = 0
+        self._rejected_readings = 0
+        self._serving = False  # it has answered a standing serve action (until FOREVER)
         per_tick = spec.beacons.packet_rate_hz * spec.dt_s
         self._steady_rate = abs(per_tick - round(per_tick)) < 1e-9
         # A replacement knows roughly where it stands (``prior``, its dead-reckoned pose): it
@@ -52,13 +54,15 @@ class BeaconProgram:
             self._located = {r: Accumulator.empty(spec.layout.size) for r in self.others}
 
     @property
-    def done(self) -> bool:
-        """Beacons serve until the run ends; they never hold the run up."""
-        return True
+    def rejected_readings(self) -> int:
+        """Readings it could not use (NaN, infinite or of the wrong shape)."""
+        return self._rejected_readings
 
-    def step(self, inbox: Inbox) -> Step:
+    def step(self, inbox: Inbox) -> Action | None:
         """Survey if still surveying; transmit this tick's packets on the beacon channel."""
-        channel, events = RADIO_OFF, ()
+        if self._serving and not inbox.lost:
+            return None  # committed for good; a change of membership asks again
+        channel, events = None, ()
         if self.phase == "locate":
             channel, events = self._locate(inbox)
         if self.phase == "measure":
@@ -66,21 +70,20 @@ class BeaconProgram:
         if self.phase == "share":
             channel, events = self._share(inbox)
         n = packets_in_tick(self.spec.beacons.packet_rate_hz, self.spec.dt_s, inbox.tick)
-        burst = Burst(self.spec.channel, tuple(range(n)), "beacon", self.role, self.coordinates, self.ranges)
+        burst = Burst.beacon(self.spec.channel, tuple(range(n)), self.role, self.coordinates, self.ranges)
         # Serving at a whole number of packets per tick, it does the same thing every tick.
-        steady = self.phase == "serve" and self._steady_rate
-        reply = Reply(self.spec.id, inbox.tick, channel, (burst,) if n else (), done=True,
-                        until=FOREVER if steady else inbox.tick)
-        return Step(reply, None, events)
+        self._serving = self.phase == "serve" and self._steady_rate
+        return Action(listen=channel, transmit=(burst,) if n else (), done=True,
+                      until=FOREVER if self._serving else None, events=events)
 
-    def _locate(self, inbox: Inbox) -> tuple[int, tuple[tuple[str, str], ...]]:
+    def _locate(self, inbox: Inbox) -> tuple[int | None, tuple[tuple[str, str], ...]]:
         """Average ``survey_packets`` of each remaining beacon, then solve for its own pose."""
         pending = [r for r in self.others if self._located[r].count.min() < self.spec.beacons.survey_packets]
         if pending:
             role = pending[0]
             if inbox.channel == self.spec.beacon_channels[role] and role in inbox.coordinates:
                 acc = self._located[role]
-                self.rejected_readings += acc.add(runs_of(inbox, role))
+                self._rejected_readings += acc.add(inbox.packets(role=role))
                 acc.coordinates = inbox.coordinates[role]
             pending = [r for r in self.others if self._located[r].count.min() < self.spec.beacons.survey_packets]
             if pending:
@@ -91,20 +94,20 @@ class BeaconProgram:
         if fix.ok:
             self.coordinates = tuple(float(v) for v in fix.position)
             text = f"{self.spec.id} located itself at {', '.join(f'{v:.3f}' for v in self.coordinates)} as beacon {self.role}"
-            return RADIO_OFF, (("located", text),)
+            return None, (("located", text),)
         self.coordinates = tuple(float(v) for v in self.prior[:3])
-        return RADIO_OFF, (("locate-failed", f"{self.spec.id}: {fix.reason}; announcing its dead-reckoned position"),)
+        return None, (("locate-failed", f"{self.spec.id}: {fix.reason}; announcing its dead-reckoned position"),)
 
-    def _measure(self, inbox: Inbox) -> int:
+    def _measure(self, inbox: Inbox) -> int | None:
         role = self.others[self.target]
         if inbox.channel == self.spec.beacon_channels[role]:
-            for block in runs_of(inbox, role):
-                if block.shape[1] != self.spec.layout.size:
-                    self.rejected_readings += block.size
-                    continue
+            block = inbox.packets(role=role)
+            if block.shape[1] != self.spec.layout.size:
+                self._rejected_readings += block.size
+            elif len(block):
                 values = block[:, self._centre]
                 finite = np.isfinite(values)
-                self.rejected_readings += int((~finite).sum())
+                self._rejected_readings += int((~finite).sum())
                 values = values[finite]
                 self._sums[role][0] += float(values.sum())
                 self._sums[role][1] += len(values)
@@ -124,11 +127,11 @@ class BeaconProgram:
         self._heard[self.role] = self.ranges
         self.phase = "share"
 
-    def _share_channel(self) -> int:
+    def _share_channel(self) -> int | None:
         missing = [r for r in self.others if r not in self._heard]
-        return self.spec.beacon_channels[missing[0]] if missing else RADIO_OFF
+        return self.spec.beacon_channels[missing[0]] if missing else None
 
-    def _share(self, inbox: Inbox) -> tuple[int, tuple[tuple[str, str], ...]]:
+    def _share(self, inbox: Inbox) -> tuple[int | None, tuple[tuple[str, str], ...]]:
         for role, ranges in inbox.ranges.items():
             if role in self.others:
                 self._heard[role] = tuple(ranges)
@@ -139,6 +142,6 @@ class BeaconProgram:
             except SurveyError as exc:
                 # It serves without coordinates: agents that need them will wait; say why.
                 self.survey_failure = str(exc)
-                return RADIO_OFF, (("survey-failed", f"beacon {self.role} ({self.spec.id}): {exc}; serving without coordinates"),)
-            return RADIO_OFF, ()
+                return None, (("survey-failed", f"beacon {self.role} ({self.spec.id}): {exc}; serving without coordinates"),)
+            return None, ()
         return self._share_channel(), ()

@@ -1,10 +1,8 @@
-"""What a robot is told about its scenario, and the program for its role."""
+"""What a robot is told about its scenario."""
 
 from __future__ import annotations
 
 from swarm.core.messages import RobotSpec
-from swarm.core.programs.agent import AgentProgram
-from swarm.core.programs.beacon import BeaconProgram
 from swarm.core.scenario import BEACON_ROLE_NAMES, Scenario
 
 
@@ -12,6 +10,7 @@ def robot_spec(scenario: Scenario, robot_id: str) -> RobotSpec:
     """What robot ``robot_id`` is told about ``scenario`` (no positions of anyone)."""
     robot = scenario.robot(robot_id)
     layout = scenario.layout_of(robot)
+    program, params = scenario.program_of(robot)
     return RobotSpec(
         id=robot.id,
         role=robot.role,
@@ -28,10 +27,10 @@ def robot_spec(scenario: Scenario, robot_id: str) -> RobotSpec:
         beacons=scenario.beacons,
         agent=scenario.agent,
         chatter=scenario.chatter,
+        messages=scenario.messages,
         channel=robot.channel,
+        program=program,
+        params=params,
+        step_timeout_s=scenario.step_timeout_ms / 1000.0,
     )
 
-
-def make_program(spec: RobotSpec) -> BeaconProgram | AgentProgram:
-    """The program for a robot's role."""
-    return BeaconProgram(spec) if spec.role in BEACON_ROLE_NAMES else AgentProgram(spec)

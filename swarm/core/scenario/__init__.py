@@ -5,8 +5,9 @@ Every problem names the file and the key path (``demo.toml: radio.sigma: must be
 
 ``seed``, ``dt_s`` (tick length), ``max_ticks``, ``channels`` (the radio channels in use);
 ``[radio]`` the signal model and its noise knobs, documented on :class:`RadioConfig`;
-``[beacons]`` the beacon packet rate; ``[agent]`` the localization protocol, its ``[agent.motion]``
-and the localizer; ``[chatter]`` the cross-talk traffic; ``[layouts.NAME]`` custom receiver
+``[beacons]`` the beacon packet rate; ``[agent]`` the agents' program (by default the paper's
+localization protocol), its ``[agent.motion]`` and the localizer; ``[chatter]`` the built-in
+agents' cross-talk; ``[messages]`` the data messages' size and power; ``[layouts.NAME]`` custom receiver
 layouts; ``[[robots]]`` each robot's id, role, initial pose, layout and (beacons) channel.
 
 Overrides use dotted key paths, as on the command line (``--set radio.sigma=0.2``); a robot is
@@ -25,6 +26,7 @@ from swarm.core.scenario.loading import apply_overrides, load_scenario, parse_sc
 from swarm.core.scenario.schema import (
     BEACON_ROLE_NAMES,
     BUILTIN_LAYOUTS,
+    BUILTIN_PROGRAMS,
     DEFAULT_SCENARIO,
     RESERVED_NAMES,
     RESERVED_PREFIXES,
@@ -35,6 +37,7 @@ from swarm.core.scenario.schema import (
     ChatterConfig,
     FaultConfig,
     LayoutConfig,
+    MessagesConfig,
     MotionConfig,
     RadioConfig,
     RobotConfig,
@@ -46,8 +49,8 @@ from swarm.core.scenario.schema import (
 from swarm.core.scenario.signals import channel_rules, signal_model
 
 __all__ = [
-    "BEACON_ROLE_NAMES", "BUILTIN_LAYOUTS", "DEFAULT_SCENARIO", "RESERVED_NAMES", "RESERVED_PREFIXES", "ROBOT_ID",
-    "SERVICE_NAMES", "AgentConfig", "BeaconsConfig", "ChatterConfig", "FaultConfig", "LayoutConfig", "MotionConfig",
+    "BEACON_ROLE_NAMES", "BUILTIN_LAYOUTS", "BUILTIN_PROGRAMS", "DEFAULT_SCENARIO", "RESERVED_NAMES", "RESERVED_PREFIXES", "ROBOT_ID",
+    "SERVICE_NAMES", "AgentConfig", "BeaconsConfig", "ChatterConfig", "FaultConfig", "LayoutConfig", "MessagesConfig", "MotionConfig",
     "RadioConfig", "RobotConfig", "Scenario", "ScenarioError", "SecurityConfig", "apply_overrides", "channel_rules",
     "convert", "load_scenario", "parse_scenario", "parse_value", "reserved_name", "scenario_text", "signal_model",
 ]

@@ -34,6 +34,8 @@ def convert(tp: Any, value: Any, path: str, source: str) -> Any:
         raise ScenarioError(source, path, problem)
 
     origin = typing.get_origin(tp)
+    if tp is Any:  # a program's params: plain data, handed to its constructor as they are
+        return value
     if is_dataclass(tp):
         if not isinstance(value, dict):
             fail(f"expected a table, got {type(value).__name__}")

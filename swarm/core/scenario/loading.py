@@ -4,12 +4,14 @@ conversion and checks every scenario passes."""
 from __future__ import annotations
 
 import copy
+import dataclasses
 import re
 import tomllib
 import typing
 from pathlib import Path
 from typing import Any
 
+from swarm.core.plugins import absolute_reference
 from swarm.core.scenario.conversion import convert
 from swarm.core.scenario.schema import DEFAULT_SCENARIO, Scenario, ScenarioError
 from swarm.core.scenario.validation import check
@@ -59,9 +61,28 @@ def parse_scenario(data: dict, source: str = "<memory>", overrides: typing.Itera
     """Validate plain data (as from TOML) into a :class:`Scenario`."""
     data = apply_overrides(data, overrides, source)
     scenario = convert(Scenario, data, "", source)
-    scenario = _replace_source(scenario, source)
+    scenario = _replace_source(_absolute_programs(scenario, _folder_of(source)), source)
     check(scenario)
     return scenario
+
+
+def _folder_of(source: str) -> Path:
+    """The folder a scenario's relative program paths start from: its file's, or for a shipped
+    scenario (and one built in memory) the shipped scenarios' folder."""
+    if source.startswith("<"):
+        return Path(__file__).parent / "shipped"
+    return Path(source).parent
+
+
+def _absolute_programs(scenario: Scenario, folder: Path) -> Scenario:
+    """``scenario`` with every ``path/file.py:Class`` program made absolute, so that every
+    process finds the same file whatever its working directory."""
+    agent = scenario.agent
+    if agent.program is not None:
+        agent = dataclasses.replace(agent, program=absolute_reference(agent.program, folder))
+    robots = tuple(r if r.program is None else dataclasses.replace(r, program=absolute_reference(r.program, folder))
+                   for r in scenario.robots)
+    return dataclasses.replace(scenario, agent=agent, robots=robots)
 
 
 def _replace_source(scenario: Scenario, source: str) -> Scenario:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 from swarm.core.geometry import Layout, basic_layout, enhanced_layout
 
@@ -14,6 +14,8 @@ BEACON_ROLE_NAMES = ("beacon-A", "beacon-B", "beacon-C")
 ROBOT_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")  # use fullmatch: "$" would accept a trailing newline
 BUILTIN_LAYOUTS = {"enhanced": enhanced_layout, "basic": basic_layout}
 DEFAULT_SCENARIO = "demo"
+#: The program each role runs unless the scenario names another.
+BUILTIN_PROGRAMS = {"agent": "swarm.core.programs.agent:AgentProgram", "beacon": "swarm.core.programs.beacon:BeaconProgram"}
 
 
 class ScenarioError(ValueError):
@@ -60,7 +62,7 @@ class BeaconsConfig:
 
     ``tx_power`` is the beacons' transmit power relative to ``radio.power`` (linear). Robots
     know it, as any RSSI ranging needs its reference power, and invert their readings with it
-    (``signal_model(radio, tx_power)``); the chatter's own ``tx_power`` only adds interference.
+    (``signal_model(radio, tx_power)``); data messages have their own (``messages.tx_power``).
     """
 
     packet_rate_hz: float = 1000.0
@@ -91,14 +93,27 @@ class MotionConfig:
 
 @dataclass(frozen=True)
 class AgentConfig:
-    """The paper's protocol: per fix, tune to each beacon's channel and average
-    ``packets_per_source`` packets, then localize with ``localizer`` and move; ``fixes`` times."""
+    """The agents' defaults.
+
+    ``program`` is the robot program every agent runs unless its ``[[robots]]`` entry names its
+    own: ``"package.module:Class"`` or ``"path/to/file.py:Class"`` (relative to the scenario
+    file); unset, the paper's protocol (:class:`swarm.core.programs.AgentProgram`). ``params`` is
+    passed to its constructor as keyword arguments.
+
+    The paper's protocol: per fix, tune to each beacon's channel and average
+    ``packets_per_source`` packets, then localize with ``localizer`` and move; ``fixes`` times.
+    ``localizer`` is a built-in (``paper``, ``ml``, ``surveyed``), the name of an installed
+    ``rssi_swarm.localizers`` entry point, or ``"package.module:function"``
+    (:mod:`swarm.core.plugins`).
+    """
 
     packets_per_source: int = 100
     fixes: int = 10
-    localizer: Literal["paper", "surveyed", "ml"] = "paper"
+    localizer: str = "paper"
     planar: bool = True
     motion: MotionConfig = field(default_factory=MotionConfig)
+    program: str | None = None
+    params: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -117,13 +132,23 @@ class SecurityConfig:
 
 @dataclass(frozen=True)
 class ChatterConfig:
-    """Cross-talk: each agent sends ``rate_hz`` packets per second on a random channel of
-    ``channels`` (empty: all) in a random slot, as robots talking to each other would."""
+    """Cross-talk: each agent of the built-in program sends ``rate_hz`` data messages per second
+    (empty ones, at ``messages.tx_power``) on a random channel of ``channels`` (empty: all) in a
+    random slot, as robots talking to each other would."""
 
     enabled: bool = False
     rate_hz: float = 50.0
-    tx_power: float = 1.0
     channels: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True)
+class MessagesConfig:
+    """Data messages between robots (:meth:`swarm.core.messages.Burst.message`): one packet each,
+    with at most ``max_bytes`` bytes of payload, sent at ``tx_power`` relative to ``radio.power``
+    (linear) and delivered like every other packet (range, loss, SIR, per-receiver readings)."""
+
+    max_bytes: int = 64
+    tx_power: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -138,7 +163,10 @@ class LayoutConfig:
 class RobotConfig:
     """One robot: ``role`` is ``beacon-A``, ``beacon-B``, ``beacon-C`` or ``agent``;
     ``position`` in metres and ``heading_deg`` in the world frame (ground truth, given only to
-    the medium); ``layout`` names a built-in (``enhanced``, ``basic``) or ``[layouts.NAME]``."""
+    the medium); ``layout`` names a built-in (``enhanced``, ``basic``) or ``[layouts.NAME]``.
+    ``program`` and ``params``: the robot program it runs and its constructor's keyword arguments
+    (unset: ``[agent] program`` for an agent, the built-in beacon for a beacon; see
+    :class:`AgentConfig`)."""
 
     id: str
     role: Literal["beacon-A", "beacon-B", "beacon-C", "agent"]
@@ -147,6 +175,8 @@ class RobotConfig:
     layout: str = "enhanced"
     radius: float = 0.2
     channel: int | None = None
+    program: str | None = None
+    params: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -183,7 +213,11 @@ def reserved_name(name: str) -> bool:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A whole scenario; build it with :func:`load_scenario` or :func:`parse_scenario`."""
+    """A whole scenario; build it with :func:`load_scenario` or :func:`parse_scenario`.
+
+    ``step_timeout_ms``: a robot program whose ``step`` runs longer than this (wall clock) is
+    taken for hung; its process logs where it hangs and leaves the swarm, like a frozen robot.
+    """
 
     robots: tuple[RobotConfig, ...]
     name: str = "scenario"
@@ -196,10 +230,12 @@ class Scenario:
     beacons: BeaconsConfig = field(default_factory=BeaconsConfig)
     agent: AgentConfig = field(default_factory=AgentConfig)
     chatter: ChatterConfig = field(default_factory=ChatterConfig)
+    messages: MessagesConfig = field(default_factory=MessagesConfig)
     layouts: dict[str, LayoutConfig] = field(default_factory=dict)
     faults: tuple[FaultConfig, ...] = ()
     lease_ms: int = 3000
     reconnect_grace_ms: int = 0
+    step_timeout_ms: int = 10_000
     security: SecurityConfig = field(default_factory=SecurityConfig)
     source: str = field(default="<memory>", compare=False)
 
@@ -209,6 +245,17 @@ class Scenario:
             if robot.id == robot_id:
                 return robot
         raise KeyError(robot_id)
+
+    def program_of(self, robot: RobotConfig) -> tuple[str, dict[str, Any]]:
+        """The program ``robot`` runs and its constructor's keyword arguments: its own, else
+        ``[agent] program`` for an agent (with ``[agent] params`` under its own), else the
+        built-in of its role."""
+        if robot.program is not None:
+            return robot.program, dict(robot.params)
+        if robot.role == "agent":
+            ref = self.agent.program or BUILTIN_PROGRAMS["agent"]
+            return ref, {**self.agent.params, **robot.params}
+        return BUILTIN_PROGRAMS["beacon"], dict(robot.params)
 
     def layout_of(self, robot: RobotConfig) -> Layout:
         """The receiver layout of ``robot``."""

@@ -13,7 +13,7 @@ def peak_power(scenario: Scenario) -> float:
     """Received power (the model's unit) of all the scenario's robots sending in one slot at
     the strongest transmit power, each at the distance floor ``MIN_DISTANCE_M``; inf when that
     overflows."""
-    strongest = max(scenario.beacons.tx_power, scenario.chatter.tx_power)
+    strongest = max(scenario.beacons.tx_power, scenario.messages.tx_power)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # numpy overflow: inf is the answer

@@ -2,8 +2,9 @@
 
 Every problem raises :class:`ScenarioError` naming the file, the key path and what is wrong;
 the sections are checked in the order of the file (top-level keys, radio, beacons, agent,
-chatter, the radio's peak power, layouts, robots, leases, faults, the beacons' frame), so a
-scenario with several problems names the first.
+chatter, messages, the radio's peak power, layouts, robots, leases, faults, the beacons' frame,
+and last the robots' programs, whose modules are imported), so a scenario with several problems
+names the first.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import math
 
 from swarm.core.geometry import DegenerateFrameError, Layout, beacon_frame
+from swarm.core.plugins import PluginError, load_localizer, load_program, needs_beacon_coordinates
 from swarm.core.scenario.schema import (
     BEACON_ROLE_NAMES,
     BUILTIN_LAYOUTS,
@@ -58,14 +60,18 @@ def check(scenario: Scenario) -> None:
     _check_beacons(scenario, checks)
     _check_agent(scenario, checks)
     _check_chatter(scenario, checks)
+    checks.at_least("messages.max_bytes", scenario.messages.max_bytes, 0)
+    checks.at_least("messages.tx_power", scenario.messages.tx_power, 0.0)
     _check_peak_power(scenario, checks)
     _check_layouts(scenario, checks)
     beacon_of_role = _check_robots(scenario, checks)
     checks.at_least("lease_ms", scenario.lease_ms, 100)
     checks.at_least("reconnect_grace_ms", scenario.reconnect_grace_ms, 0)
+    checks.at_least("step_timeout_ms", scenario.step_timeout_ms, 1)
     _check_faults(scenario, checks)
     checks.require(any(r.role == "agent" for r in scenario.robots), "robots", "no robot has role agent")
     _check_beacon_frame(scenario, checks, beacon_of_role)
+    _check_programs(scenario, checks)
 
 
 def _check_top_level(scenario: Scenario, checks: _Checks) -> None:
@@ -116,14 +122,44 @@ def _check_agent(scenario: Scenario, checks: _Checks) -> None:
     checks.at_least("agent.motion.fixes_per_stop", motion.fixes_per_stop, 1)
     checks.at_least("agent.motion.odometry_sigma", motion.odometry_sigma, 0.0)
     checks.at_least("agent.motion.max_step_m", motion.max_step_m, 0.0, strict=True)
+    try:
+        localizer = load_localizer(agent.localizer)
+    except PluginError as exc:
+        raise ScenarioError(scenario.source, "agent.localizer", str(exc)) from None
     checks.require(
-        agent.localizer != "surveyed" or scenario.beacons.survey,
+        not needs_beacon_coordinates(localizer) or scenario.beacons.survey,
         "agent.localizer",
-        "'surveyed' needs the beacons' coordinates: set beacons.survey = true",
+        f"{agent.localizer!r} needs the beacons' coordinates: set beacons.survey = true",
     )
     xmin, ymin, xmax, ymax = motion.arena
     checks.require(all(math.isfinite(v) for v in motion.arena), "agent.motion.arena", "must be finite")
     checks.require(xmin < xmax and ymin < ymax, "agent.motion.arena", "must be [xmin, ymin, xmax, ymax] with min < max")
+
+
+def _check_programs(scenario: Scenario, checks: _Checks) -> None:
+    """Every robot's program imports, is a class with ``step`` and takes its params; last, as
+    importing a user's module runs its code."""
+    checked: set[tuple[str, str]] = set()
+    for i, robot in enumerate(scenario.robots):
+        reference, params = scenario.program_of(robot)
+        if robot.program is not None:
+            path = f"robots[{i}].program"
+        elif robot.role == "agent" and scenario.agent.program is not None:
+            path = "agent.program"
+        else:
+            continue  # the built-ins take no params: a robot's own params are checked below
+        if (reference, repr(params)) in checked:
+            continue
+        checked.add((reference, repr(params)))
+        try:
+            load_program(reference, params)
+        except PluginError as exc:
+            raise ScenarioError(scenario.source, path, str(exc)) from None
+    for i, robot in enumerate(scenario.robots):
+        checks.require(not robot.params or robot.program is not None or (robot.role == "agent" and scenario.agent.program),
+                       f"robots[{i}].params", "params are for a program: set this robot's program (or agent.program)")
+    checks.require(not scenario.agent.params or scenario.agent.program is not None, "agent.params",
+                   "params are for a program: set agent.program")
 
 
 def _check_chatter(scenario: Scenario, checks: _Checks) -> None:
@@ -134,7 +170,6 @@ def _check_chatter(scenario: Scenario, checks: _Checks) -> None:
         "chatter.rate_hz",
         "at most one chatter packet per tick (rate_hz * dt_s <= 1)",
     )
-    checks.at_least("chatter.tx_power", chatter.tx_power, 0.0)
     for i, ch in enumerate(chatter.channels):
         checks.require(ch in scenario.channels, f"chatter.channels[{i}]", f"channel {ch} is not in channels")
 

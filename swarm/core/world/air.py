@@ -39,6 +39,7 @@ class AirKeys:
     packets: tuple
     tuning: tuple[int, ...]
     announced: tuple
+    messages: bool = False  # any data message on air
 
     @classmethod
     def of(cls, replies: tuple[Reply | None, ...], last: "AirKeys | None" = None) -> "AirKeys":
@@ -48,7 +49,7 @@ class AirKeys:
             return last
         # One pass, and no work for the many robots that send nothing (agents listening): the
         # keys of a new stretch's replies cost as little as the replies themselves.
-        packets, tuning, announced = [], [], []
+        packets, tuning, announced, messages = [], [], [], False
         for reply in replies:
             if reply is None:  # not stepping (dead, or no reply): sends and hears nothing
                 packets.append(None)
@@ -59,11 +60,13 @@ class AirKeys:
             bursts = reply.bursts
             if bursts:
                 packets.append(tuple((burst.channel, burst.slots, burst.kind) for burst in bursts))
-                announced.append(tuple((burst.role, _exactly(burst.coordinates), _exactly(burst.ranges)) for burst in bursts))
+                announced.append(tuple((burst.role, _exactly(burst.coordinates), _exactly(burst.ranges), burst.payload)
+                                       for burst in bursts))
+                messages = messages or any(burst.kind == "message" for burst in bursts)
             else:
                 packets.append(())
                 announced.append(())
-        return cls(replies, tuple(packets), tuple(tuning), tuple(announced))
+        return cls(replies, tuple(packets), tuple(tuning), tuple(announced), messages)
 
 
 @dataclass(frozen=True)

@@ -42,7 +42,7 @@ def inbox_runs(ids: list[str], receivers: list[int], order: list[int], tuned: li
         while run < len(run_robot) and run_robot[run] == i:
             who, burst = bursts[run_burst[run]]
             count = run_bounds[run + 1] - run_bounds[run]
-            sources.append(Source(who, burst.role, count))
+            sources.append(Source(who, burst.role, count, burst.payload))
             if burst.coordinates is not None:
                 coordinates[burst.role] = burst.coordinates
             if burst.ranges is not None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Mapping
 
 import numpy as np
@@ -42,6 +43,8 @@ class World:
         self._lost: list[str] = []
         #: The robots whose command the last step clamped, with what they commanded.
         self.clamped: list[tuple[str, tuple[float, float]]] = []
+        #: Data messages delivered so far per link, ``(sender, receiver) -> count``.
+        self.message_links: Counter[tuple[str, str]] = Counter()
         motion = scenario.agent.motion
         self._motion = Motion(scenario.dt_s, motion.speed_mps, motion.turn_rate_rps, motion.odometry_sigma,
                               Stream(scenario.seed, "odometry"))
@@ -54,7 +57,7 @@ class World:
             rx_owner=np.concatenate([np.full(l.size, i) for i, l in enumerate(self.layouts)]),
             rx_index=np.concatenate([np.arange(l.size) for l in self.layouts]),
             rx_position=self._rx_position,
-            tx_power={"beacon": scenario.beacons.tx_power, "chatter": scenario.chatter.tx_power},
+            tx_power={"beacon": scenario.beacons.tx_power, "message": scenario.messages.tx_power},
             cache=DeliveryCache(enabled=cache),
         )
         self._keys: AirKeys | None = None  # the last tick's, to skip working out the same again
@@ -106,5 +109,9 @@ class World:
         for rid, tuned_to, sources, start, stop, shape, coordinates, ranges, i in runs:
             inboxes[rid] = Inbox(tick + 1, tuned_to, sources, readings[start:stop].reshape(shape), dict(coordinates),
                                  dict(ranges), odometry[i], lost)
+            if keys.messages:
+                for source in sources:
+                    if source.payload is not None:
+                        self.message_links[source.sender, rid] += source.count
         self.tick = tick + 1
         return inboxes

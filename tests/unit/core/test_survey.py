@@ -7,7 +7,7 @@ import pytest
 
 from swarm.core.scenario import load_scenario
 from swarm.core.geometry import beacon_frame
-from swarm.core.programs import BeaconProgram, make_program, robot_spec
+from swarm.core.programs import BeaconProgram, ProgramHost, robot_spec
 from swarm.core.sim import run_batch
 from swarm.core.survey import SurveyError, beacon_coordinates
 from swarm.core.world import World
@@ -46,12 +46,12 @@ def test_impossible_sides_raise_survey_error(ranges):
 
 def run_beacons(scenario, ticks):
     world = World(scenario)
-    programs = {rid: make_program(robot_spec(scenario, rid)) for rid in world.ids}
+    programs = {rid: ProgramHost(robot_spec(scenario, rid)) for rid in world.ids}
     inboxes = world.initial_inboxes()
     for _ in range(ticks):
         replies = {rid: programs[rid].step(inboxes[rid]).reply for rid in world.ids}
         inboxes = world.step(replies)
-    return world, {rid: p for rid, p in programs.items() if isinstance(p, BeaconProgram)}
+    return world, {rid: h.program for rid, h in programs.items() if isinstance(h.program, BeaconProgram)}
 
 
 def test_the_beacons_survey_recovers_their_true_triangle():

@@ -9,7 +9,7 @@ from swarm.core.scenario import load_scenario
 from swarm.wire.keys import Keys
 from services.robot import Robot, fetch_spec
 from swarm.core.messages import Inbox
-from swarm.core.programs import make_program, robot_spec
+from swarm.core.programs import ProgramHost, robot_spec
 from swarm.runtime.process import Mailbox
 
 
@@ -50,8 +50,8 @@ class RecordingBus:
 
 def beacon(robot_id: str = "A"):
     bus, keys = RecordingBus(), Keys("run1")
-    program = make_program(robot_spec(load_scenario(), robot_id))
-    return Robot(keys, robot_id, program, bus, Mailbox(), logging.getLogger("test")), bus, keys
+    host = ProgramHost(robot_spec(load_scenario(), robot_id))
+    return Robot(keys, robot_id, host, bus, Mailbox(), logging.getLogger("test")), bus, keys
 
 
 def test_a_robot_answers_the_tick_it_is_asked_with_its_bursts_then_its_reply():

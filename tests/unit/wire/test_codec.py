@@ -15,31 +15,36 @@ from swarm.core.evaluate import FixRecord
 from swarm.core.messages import Burst, Inbox, PublishedFix, Reply, Source
 from swarm.core.programs import robot_spec
 
-# Golden payloads of schema version 2 (version 1 named the per-tick reply "report"). A change here is a wire-format change: bump VERSION.
+# Golden payloads of schema version 3 (version 1 named the per-tick reply "report"; version 3 made
+# cross-talk data messages: bursts of kind "message" with a payload, inbox runs that carry it, links in the status). A change here is a wire-format change: bump VERSION.
 GOLDEN_REPLY = bytes.fromhex(
-    "8aa17602a16ba57265706c79a5726f626f74a27231a47469636b0ca2636802a662757273747301a3636d6492cb3fe0"
-    "000000000000cbbfd0000000000000a5666978657303a4646f6e65c2a5756e74696cff"
+    "8aa17603a16ba57265706c79a5726f626f74a27231a47469636b0ca2636802a662757273747301a3636d6492cb3fe000"
+    "0000000000cbbfd0000000000000a5666978657303a4646f6e65c2a5756e74696cff"
 )
 GOLDEN_BURST = bytes.fromhex(
-    "8ba17602a16ba27478a5726f626f74a142a47469636b07a373657100a2636802a5736c6f747393000102a46b696e64a6"
+    "8ca17603a16ba27478a5726f626f74a142a47469636b07a373657100a2636802a5736c6f747393000102a46b696e64a6"
     "626561636f6ea4726f6c65a142a6636f6f72647393cb4010000000000000cb0000000000000000cb0000000000000000"
-    "a672616e676573c0"
+    "a672616e676573c0a464617461c0"
 )
 GOLDEN_INBOX = bytes.fromhex(
-    "8ba17602a16ba5696e626f78a47469636b05a2636801a37372639193a141a14101a27264c410000000000000d03f0000"
-    "00000000e03fa57368617065920102a6636f6f72647380a672616e67657380a36f646f92cb0000000000000000cb0000"
-    "000000000000a46c6f737490"
+    "8ba17603a16ba5696e626f78a47469636b05a2636801a37372639293a141a1410194a27232a001c4026869a27264c420"
+    "000000000000d03f000000000000e03f000000000000c03f000000000000f03fa57368617065920202a6636f6f726473"
+    "80a672616e67657380a36f646f92cb0000000000000000cb0000000000000000a46c6f737490"
 )
 GOLDEN_POSE = bytes.fromhex(
-    "8ba17602a16ba4706f7365a5726f626f74a27231a47469636b1ea5696e64657800a66d6574686f64a57061706572a370"
+    "8ba17603a16ba4706f7365a5726f626f74a27231a47469636b1ea5696e64657800a66d6574686f64a57061706572a370"
     "6f7393cb3ff0000000000000cb4000000000000000cb0000000000000000a3686467cb3fe0000000000000a3636f76c0"
     "a6726561736f6ec0a664657461696ca0"
 )
-GOLDEN_CONTROL = bytes.fromhex("83a17602a16ba7636f6e74726f6ca3636d64a873687574646f776e")
+GOLDEN_MESSAGE = bytes.fromhex(
+    "8ca17603a16ba27478a5726f626f74a27232a47469636b09a373657101a2636803a5736c6f74739104a46b696e64a76d"
+    "657373616765a4726f6c65a0a6636f6f726473c0a672616e676573c0a464617461c4060068656c6c6f"
+)
+GOLDEN_CONTROL = bytes.fromhex("83a17603a16ba7636f6e74726f6ca3636d64a873687574646f776e")
 
 
 def test_reply_golden_bytes():
-    reply = Reply("r1", 12, 2, (Burst(2, (0, 1), "chatter"),), (0.5, -0.25), 3, False)
+    reply = Reply("r1", 12, 2, (Burst(2, (0,), "message", payload=b"hi"),), (0.5, -0.25), 3, False)
     assert codec.encode_reply(reply) == GOLDEN_REPLY
     decoded, bursts = codec.decode_reply(GOLDEN_REPLY)
     assert decoded.until == -1
@@ -55,10 +60,20 @@ def test_burst_golden_bytes():
 
 
 def test_inbox_golden_bytes():
-    inbox = Inbox(5, 1, (Source("A", "A", 1),), np.array([[0.25, 0.5]]), {}, {}, (0.0, 0.0))
+    inbox = Inbox(5, 1, (Source("A", "A", 1), Source("r2", "", 1, b"hi")), np.array([[0.25, 0.5], [0.125, 1.0]]), {}, {},
+                  (0.0, 0.0))
     assert codec.encode_inbox(inbox) == GOLDEN_INBOX
     decoded = codec.decode_inbox(GOLDEN_INBOX)
-    assert decoded.readings.tolist() == [[0.25, 0.5]] and decoded.sources == (("A", "A", 1),)
+    assert decoded.readings.tolist() == [[0.25, 0.5], [0.125, 1.0]]
+    assert decoded.sources == (("A", "A", 1, None), ("r2", "", 1, b"hi"))
+    assert decoded.messages[0].sender == "r2" and decoded.messages[0].payload == b"hi"
+    assert decoded.messages[0].readings.tolist() == [0.125, 1.0]
+
+
+def test_message_burst_golden_bytes():
+    burst = Burst.message(3, b"\x00hello", slot=4)
+    assert codec.encode_burst("r2", 9, 1, burst) == GOLDEN_MESSAGE
+    assert codec.decode_burst(GOLDEN_MESSAGE) == ("r2", 9, 1, burst)
 
 
 def test_pose_golden_bytes():
@@ -135,7 +150,7 @@ def test_bad_payloads_are_rejected_with_their_reason(payload, reason):
 
 def test_inbox_with_readings_that_do_not_fill_their_shape_is_rejected():
     data = msgpack.unpackb(GOLDEN_INBOX)
-    data["shape"] = [2, 2]
+    data["shape"] = [2, 3]
     with pytest.raises(codec.CodecError, match="do not fill"):
         codec.decode_inbox(msgpack.packb(data))
 
@@ -220,17 +235,17 @@ def test_no_decoder_raises_anything_but_codec_error_on_mutated_fields(data):
 # A fix the medium scored (kind "fix", on fix/<robot>), an acknowledgement of the end of the
 # run (kind "ack"), and a final status carrying the scored counts.
 GOLDEN_FIX_RECORD = bytes.fromhex(
-    "de0010a17602a16ba3666978a5726f626f74a27231a47469636b1ea5696e64657802a174cb3fd3333333333333a66d"
-    "6574686f64a57061706572a5747275746893cb3ff0000000000000cb4000000000000000cb0000000000000000a97472"
-    "7574685f686467cb3fe0000000000000a365737493cb3ff4000000000000cb4000000000000000cb0000000000000000"
-    "a3686467cb3fd0000000000000a3657272cb3fd0000000000000a76864675f657272cbbfd0000000000000a672656173"
-    "6f6ec0a3636f7694cb3ff0000000000000cb0000000000000000cb0000000000000000cb4000000000000000a5636f76"
-    "5f6e02"
+    "de0010a17603a16ba3666978a5726f626f74a27231a47469636b1ea5696e64657802a174cb3fd3333333333333a66d65"
+    "74686f64a57061706572a5747275746893cb3ff0000000000000cb4000000000000000cb0000000000000000a9747275"
+    "74685f686467cb3fe0000000000000a365737493cb3ff4000000000000cb4000000000000000cb0000000000000000a3"
+    "686467cb3fd0000000000000a3657272cb3fd0000000000000a76864675f657272cbbfd0000000000000a6726561736f"
+    "6ec0a3636f7694cb3ff0000000000000cb0000000000000000cb0000000000000000cb4000000000000000a5636f765f"
+    "6e02"
 )
-GOLDEN_ACK = bytes.fromhex("84a17602a16ba361636ba773657276696365a87265636f72646572a673636f72656481a2723104")
+GOLDEN_ACK = bytes.fromhex("84a17603a16ba361636ba773657276696365a87265636f72646572a673636f72656481a2723104")
 GOLDEN_STATUS = bytes.fromhex(
-    "87a17602a16ba6737461747573a57374617465a866696e6973686564a47469636b07a5666978657381a2723104a664"
-    "657461696ca4646f6e65a673636f72656481a2723104"
+    "88a17603a16ba6737461747573a57374617465a866696e6973686564a47469636b07a5666978657381a2723104a66465"
+    "7461696ca4646f6e65a673636f72656481a2723104a56c696e6b739193a27231a2723203"
 )
 SCORED = FixRecord("r1", 30, 2, 0.3, "paper", (1.0, 2.0, 0.0), 0.5, (1.25, 2.0, 0.0), 0.25, 0.25, -0.25, None,
                    ((1.0, 0.0), (0.0, 2.0)))
@@ -244,8 +259,9 @@ def test_fix_record_golden_bytes():
 def test_ack_and_final_status_golden_bytes():
     assert codec.encode_ack("recorder", {"r1": 4}) == GOLDEN_ACK
     assert codec.decode_ack(GOLDEN_ACK) == ("recorder", {"r1": 4})
-    assert codec.encode_status("finished", 7, {"r1": 4}, "done", scored={"r1": 4}) == GOLDEN_STATUS
+    assert codec.encode_status("finished", 7, {"r1": 4}, "done", scored={"r1": 4}, links={("r1", "r2"): 3}) == GOLDEN_STATUS
     assert codec.decode_status(GOLDEN_STATUS)["scored"] == {"r1": 4}
+    assert codec.decode_status(GOLDEN_STATUS)["links"] == {("r1", "r2"): 3}
     # A progress status without the counts (as sent before the medium scored fixes) has none.
     assert codec.decode_status(codec.encode_status("running", 3, {"r1": 0}))["scored"] == {}
 

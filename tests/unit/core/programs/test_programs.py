@@ -6,7 +6,7 @@ import numpy as np
 
 from swarm.core.scenario import load_scenario
 from swarm.core.messages import RADIO_OFF, Inbox, Source
-from swarm.core.programs import AgentProgram, make_program, packets_in_tick, robot_spec
+from swarm.core.programs import AgentProgram, BeaconProgram, ProgramHost, packets_in_tick, robot_spec
 from swarm.core.sim import run_batch
 from swarm.core.world import World
 
@@ -19,7 +19,7 @@ def test_packet_schedule_spreads_fractional_rates_exactly():
 
 def drive(scenario, ticks):
     world = World(scenario)
-    programs = {rid: make_program(robot_spec(scenario, rid)) for rid in world.ids}
+    programs = {rid: ProgramHost(robot_spec(scenario, rid)) for rid in world.ids}
     inboxes = world.initial_inboxes()
     log = []
     for _ in range(ticks):
@@ -84,7 +84,7 @@ def test_wrongly_shaped_readings_are_rejected():
 
 def test_a_beacon_counts_the_readings_it_cannot_use_when_surveying_and_locating_itself():
     scenario = load_scenario("failover")
-    surveying = make_program(robot_spec(scenario, "A"))  # measures B first, at its centre receiver
+    surveying = BeaconProgram(robot_spec(scenario, "A"))  # measures B first, at its centre receiver
     bad = np.ones((2, 5))
     bad[0, surveying._centre] = np.nan
     surveying.step(Inbox(tick=1, channel=2, sources=(Source("B", "B", 2), Source("B", "B", 1)),

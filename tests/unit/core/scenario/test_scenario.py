@@ -198,7 +198,7 @@ def test_out_of_range_values_name_their_key(key, value):
     "changes, knob",
     [
         ({"radio__power": 1e303}, "radio.power"),
-        ({"radio__power": 1e290, "chatter__tx_power": 1e20}, "radio.power"),  # the strongest sender counts
+        ({"radio__power": 1e290, "messages__tx_power": 1e20}, "radio.power"),  # the strongest sender counts
         ({"radio__model": "log-distance", "radio__exponent": 120.0}, "radio.exponent"),
         ({"radio__model": "log-distance", "radio__p0_dbm": 5000.0}, "radio.p0_dbm"),  # Python's 10.0 ** 500 raises
     ],

@@ -26,7 +26,7 @@ def replies(command, r2_chatters=False):
     ``r2_chatters``, a packet next to A's channel in A's first slot: in r1's slot sums)."""
     out = {rid: Reply(rid, 0, bursts=(Burst(ch, tuple(range(10)), "beacon", rid),)) for rid, ch in (("A", 1), ("B", 2), ("C", 3))}
     out["r1"] = Reply("r1", 0, channel=1)
-    chatter = (Burst(2, (0,), "chatter"),) if r2_chatters else ()
+    chatter = (Burst.message(2, b""),) if r2_chatters else ()
     out["r2"] = Reply("r2", 0, bursts=chatter, command=command)
     return out
 
@@ -101,7 +101,7 @@ def test_a_kept_delivery_plan_gives_the_readings_of_a_fresh_one_and_is_remade_on
         moving = tick in (5, 6) or tick >= 9
         out = replies((MOTION.speed_mps, 1.0) if moving else (0.0, 0.0), r2_chatters=4 <= tick <= 6)
         if tick in (5, 6):  # as many packets, in another slot, then on another channel
-            out["r2"] = dataclasses.replace(out["r2"], bursts=(Burst(2 if tick == 5 else 3, (1,), "chatter"),))
+            out["r2"] = dataclasses.replace(out["r2"], bursts=(Burst.message(2 if tick == 5 else 3, b"", 1),))
         for beacon in "ABC":
             out[beacon] = dataclasses.replace(out[beacon], tick=tick, until=FOREVER)
         out["r1"] = Reply("r1", tick, channel=1, until=2) if tick < 3 else Reply("r1", tick, channel=2, until=19)
@@ -162,7 +162,7 @@ def test_powers_are_read_once_while_the_plans_robots_stand_still_and_again_once_
             out[beacon] = dataclasses.replace(out[beacon], tick=tick, until=FOREVER)
         until = 9 if tick < 10 else 19 if tick < 20 else 29
         out["r1"] = Reply("r1", tick, channel=1, until=until, command=(0.5, 0.0) if tick >= 25 else (0.0, 0.0))
-        chatter = (Burst(chatter_channel, (0,), "chatter"),) if 10 <= tick < 20 else ()
+        chatter = (Burst.message(chatter_channel, b""),) if 10 <= tick < 20 else ()
         out["r2"] = dataclasses.replace(out["r2"], tick=tick, bursts=chatter, until=until)
         return out
 
@@ -203,7 +203,7 @@ def test_inboxes_follow_sir_losses_that_come_and_go_within_one_plan():
     heard_b = []
     for tick in range(240):
         v = MOTION.speed_mps if tick < 120 else -MOTION.speed_mps
-        replies_now = {**beacons, "r1": listening, "r2": Reply("r2", tick, bursts=(Burst(2, (0,), "chatter"),), command=(v, 0.0))}
+        replies_now = {**beacons, "r1": listening, "r2": Reply("r2", tick, bursts=(Burst.message(2, b""),), command=(v, 0.0))}
         kept = kept_world.step(replies_now)
         assert_same_inboxes(kept, fresh_world.step(replies_now), tick)
         heard_b.append(sum(source.count for source in kept["r1"].sources if source.role == "B"))
@@ -228,12 +228,12 @@ def test_announced_coordinates_reach_the_inboxes_bit_for_bit_and_may_be_arrays()
 
 def test_a_burst_of_another_kind_is_sent_at_its_own_power():
     # Same channel, same slot, every tick a new reply: only the kind changes, and with it the
-    # transmit power (chatter at a quarter of a beacon's here).
-    scenario = load_scenario(overrides=["chatter.tx_power=0.25"])
+    # transmit power (messages at a quarter of a beacon's here).
+    scenario = load_scenario(overrides=["messages.tx_power=0.25"])
     kept_world, fresh_world = World(scenario), World(scenario, cache=False)
     for tick in range(4):
-        kind = "chatter" if tick % 2 else "beacon"
-        replies_now = {"A": Reply("A", tick, bursts=(Burst(1, (0,), kind, "A"),), until=FOREVER),
+        burst = Burst.message(1, b"") if tick % 2 else Burst.beacon(1, (0,), "A")
+        replies_now = {"A": Reply("A", tick, bursts=(burst,), until=FOREVER),
                        "r1": Reply("r1", tick, channel=1, until=FOREVER)}
         kept = kept_world.step(replies_now)
         assert_same_inboxes(kept, fresh_world.step(replies_now), tick)
