@@ -1,6 +1,7 @@
 """rssi-swarm: robot swarms that localize themselves in one global frame from RSSI alone.
 
-The public API is curated here. ``swarm.core`` holds the pure core (geometry, radio, estimators,
+The public API is curated here: a robot program subclasses :class:`Program` and answers each
+:class:`Inbox` with an :class:`Action` (see :mod:`swarm.core.programs.api`). ``swarm.core`` holds the pure core (geometry, radio, estimators,
 crlb, scenario, world, programs, the batch simulator), ``swarm.wire`` the wire boundary (keys,
 codec, bus) and ``swarm.runtime`` what every process shares; the processes live in ``services``.
 Names are imported on first use, so a robot process that needs only its program and the bus
@@ -12,6 +13,16 @@ from importlib import import_module
 __version__ = "0.1.0"
 
 _EXPORTS = {
+    # Writing a robot program (swarm.core.programs.api).
+    "Action": "core.programs",
+    "BeaconFix": "core.programs",
+    "Burst": "core.messages",
+    "FOREVER": "core.messages",
+    "Inbox": "core.messages",
+    "Message": "core.messages",
+    "Program": "core.programs",
+    "RobotSpec": "core.messages",
+    # Scenarios, runs and results.
     "BatchResult": "core.sim",
     "BeaconObservation": "core.estimators",
     "Bound": "core.crlb",

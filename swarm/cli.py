@@ -126,10 +126,21 @@ def _batch(args) -> int:
     scenario = load_scenario(args.scenario, args.overrides)
     result = run_batch(scenario)
     print(format_table(per_robot_table(result.fixes)))
+    for robot, text in result.failed.items():
+        print(f"swarm: robot {robot}'s program failed:\n{text.rstrip()}", file=sys.stderr)
+    for robot, counts in result.refused.items():
+        print(f"swarm: robot {robot}: actions refused: {', '.join(f'{k} {n}' for k, n in sorted(counts.items()))}")
+    if result.links:
+        heard = sum(result.links.values())
+        print(f"swarm: {heard} data messages delivered over {len(result.links)} links")
     print(f"swarm: batch {'finished' if result.completed else 'stopped at max_ticks'} after {result.ticks} ticks")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"seed": scenario.seed, "ticks": result.ticks, "fixes": [r.to_dict() for r in result.fixes]}, f, indent=2)
+            json.dump({"seed": scenario.seed, "ticks": result.ticks, "fixes": [r.to_dict() for r in result.fixes],
+                       "failed": result.failed, "refused": result.refused,
+                       "links": [[s, r, n] for (s, r), n in sorted(result.links.items())]}, f, indent=2)
+    if result.failed:  # as swarm launch: a crashed robot fails the run
+        return ExitCode.FAILED
     return ExitCode.OK if result.completed else ExitCode.INCOMPLETE  # as swarm launch
 
 

@@ -121,6 +121,9 @@ def _print_outcome(launcher: Launcher, summary: dict, out) -> None:
     print(f"swarm: {summary['state']}{why} after {summary['ticks']} ticks ({summary['sim_time_s']:.2f} s sim) "
           f"in {summary['wall_time_s']:.1f} s wall; {len(launcher.children)} processes; "
           f"{launcher.outputs.recording_text}", file=out)
+    if summary["message_links"]:
+        heard = sum(link["messages"] for link in summary["message_links"])
+        print(f"swarm: {heard} data messages delivered over {len(summary['message_links'])} links", file=out)
     for crash in launcher.crashed:
         child = launcher.children.get(crash["name"])
         pid, log = (child.process.pid, child.log_path) if child else (None, launcher.log_dir / f"{crash['name']}.log")

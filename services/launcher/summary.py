@@ -13,7 +13,8 @@ The summary's keys: ``scenario``, ``source``, ``overrides``, ``seed``, ``run_id`
 (id and role); ``fixes`` (every scored fix, by tick then robot) and ``per_robot`` (the table
 ``swarm launch`` prints); ``processes`` (name, kind, pid, exit code of each, spawners too),
 ``restarted`` and ``crashed``; ``events``; ``rejections`` (bad input refused anywhere, per kind)
-and ``rejections_by_source``; the medium's ``timing``; and ``logs``, the log folder.
+and ``rejections_by_source`` (a robot's include the actions its host refused); ``message_links``,
+the data messages delivered per sender and receiver; the medium's ``timing``; and ``logs``, the log folder.
 """
 
 from __future__ import annotations
@@ -38,11 +39,13 @@ class Progress:
     events: list[dict] = field(default_factory=list)
     rejections: dict[str, dict[str, int]] = field(default_factory=dict)  # per source, per kind
     timing: dict[str, float] = field(default_factory=dict)
+    links: dict[tuple[str, str], int] = field(default_factory=dict)  # data messages delivered per (sender, receiver)
 
     def update(self, status: dict) -> None:
         """Take the medium's latest status."""
         self.state, self.tick = status["state"], status["tick"]
         self.fixes, self.detail, self.scored = status["fixes"], status["detail"], status["scored"]
+        self.links = status["links"] or self.links
 
     def add_event(self, source: str, event: dict) -> None:
         """Take an event from ``source`` (a robot, or the medium): its rejection counts replace
@@ -124,6 +127,7 @@ def run_summary(
         "events": progress.events,
         "rejections": rejection_totals(rejections_by_source),
         "rejections_by_source": rejections_by_source,
+        "message_links": [{"sender": s, "receiver": r, "messages": n} for (s, r), n in sorted(progress.links.items())],
         "timing": progress.timing,
         "logs": str(log_dir),
     }

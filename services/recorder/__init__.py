@@ -19,6 +19,8 @@ of simulated time) and ``tick``. Entity paths:
                                             estimate's vertical drop to z = 0, at each fix
 ``/world/robots/<id>/uncertainty``          Ellipsoids3D, 2-sigma ellipse (fixes with covariance;
                                             a localizer without one gets none, and an event)
+``/world/links``                            LineStrips3D, sender to receiver of every link that
+                                            delivered data messages since the last status
 ``/fixes/<id>``                             AnyValues, every fix (failed ones too) as float64,
                                             the fields of :class:`~swarm.core.evaluate.FixRecord`
                                             (see :data:`FIX_FIELDS`); the row's ``tick`` is
@@ -35,6 +37,8 @@ of simulated time) and ``tick``. Entity paths:
                                             or the log-distance model's dBm
 ``/metrics/packets/<id>/<sender>``          Scalars, packets the RSSI robot heard from each
                                             sender so far, once per second of sim time
+``/metrics/messages/<receiver>/<sender>``   Scalars, data messages delivered on that link so
+                                            far, at each status that saw it grow
 ``/metrics/rejections/<source>/<kind>``     Scalars, input the medium or a robot rejected, at the end
 ``/events``                                 TextLog: start, robots lost, finish, rejections, fixes
                                             failed, localizers without covariance

@@ -19,6 +19,9 @@ BEACON_COLOUR = (235, 235, 235)
 #: Colours of RSSI channels 1.. (a channel beyond them takes the viewer's default colour).
 CHANNEL_COLOURS = ((255, 210, 0), (0, 200, 255), (255, 60, 160), (150, 255, 110), (255, 120, 40), (170, 150, 255))
 #: Radii and widths, metres: true poses are larger than estimates so both show when they coincide.
+#: Links that carried data messages: thin, translucent, one colour (the robots keep theirs).
+LINK_COLOUR = (120, 220, 255, 150)
+LINK_RADIUS_M = 0.015
 TRUTH_RADIUS_M = 0.12
 ESTIMATE_RADIUS_M = 0.07
 BEACON_RADIUS_M = 0.2

@@ -22,6 +22,8 @@ from services.recorder.drawing import (
     BEACON_RADIUS_M,
     CHANNEL_COLOURS,
     ESTIMATE_RADIUS_M,
+    LINK_COLOUR,
+    LINK_RADIUS_M,
     TRUTH_RADIUS_M,
     covariance_ellipse,
     error_strips,
@@ -252,6 +254,8 @@ class Recorder:
         self._truth_poses: dict[str, list[np.ndarray]] = {}
         self._truth_sent_at = time.monotonic()
         self._last_truth = -1
+        self._where: dict[str, np.ndarray] = {}  # each robot's latest true position
+        self._links: dict[tuple[str, str], int] = {}  # data messages delivered per link, so far
 
     @property
     def last_tick(self) -> int:
@@ -279,6 +283,7 @@ class Recorder:
             self.rssi_robot = named[0] if named else (ids[0] if ids else None)
         self.at(tick)
         for rid, role, pose in zip(ids, roles, poses):
+            self._where[rid] = pose[:3]
             if role.startswith("beacon"):
                 self._beacon(rid, role, pose)
                 continue
@@ -394,9 +399,24 @@ class Recorder:
             self.rec.log(f"/metrics/rejections/{event['robot']}/{kind}", rr.Scalars(float(count)))
 
     def status(self, status: dict) -> None:
+        if status["links"]:
+            self.links(status["tick"], status["links"])
         if status["state"] in END_STATES:
             self.finished = True
             self.announced = status["scored"]
+
+    def links(self, tick: int, links: dict[tuple[str, str], int]) -> None:
+        """Who heard whom: every link that delivered data messages since the last status, drawn
+        from sender to receiver where they stand, and the messages each link delivered so far."""
+        grown = sorted(link for link, n in links.items() if n > self._links.get(link, 0))
+        self._links.update(links)
+        if not grown:
+            return
+        self.at(tick)
+        strips = [[self._where[s].tolist(), self._where[r].tolist()] for s, r in grown if s in self._where and r in self._where]
+        self.rec.log("/world/links", rr.LineStrips3D(strips, colors=[LINK_COLOUR], radii=[LINK_RADIUS_M]))
+        for sender, receiver in grown:
+            self.rec.log(f"/metrics/messages/{receiver}/{sender}", rr.Scalars(float(links[sender, receiver])))
 
     def complete(self) -> bool:
         """True once the final status is in and every scored fix it announces has been logged."""

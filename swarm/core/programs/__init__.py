@@ -19,6 +19,7 @@ frame. The robot-only (``paper``) setting cannot keep its frame: a new beacon el
 define another one, so its agents stop giving fixes and say why (``frame-lost``).
 
 - :mod:`~swarm.core.programs.api`: :class:`Program` and :class:`Action`, the users' API;
+- :mod:`~swarm.core.programs.listening`: :class:`BeaconFix`, the stop-and-listen fix as a part;
 - :mod:`~swarm.core.programs.host`: :class:`ProgramHost` and :class:`Step`, the runtime's side;
 - :mod:`~swarm.core.programs.beacon`: :class:`BeaconProgram`;
 - :mod:`~swarm.core.programs.agent`: :class:`AgentProgram`;
@@ -30,8 +31,9 @@ from swarm.core.programs.agent import AgentProgram, AgentState
 from swarm.core.programs.api import Action, Program
 from swarm.core.programs.beacon import BeaconProgram
 from swarm.core.programs.common import Accumulator, packets_in_tick
+from swarm.core.programs.listening import BeaconFix
 from swarm.core.programs.host import REFUSALS, ProgramHost, Step, program_reference
 from swarm.core.programs.spec import robot_spec
 
-__all__ = ["REFUSALS", "Accumulator", "Action", "AgentProgram", "AgentState", "BeaconProgram", "Program", "ProgramHost",
+__all__ = ["REFUSALS", "Accumulator", "Action", "AgentProgram", "AgentState", "BeaconFix", "BeaconProgram", "Program", "ProgramHost",
            "Step", "packets_in_tick", "program_reference", "robot_spec"]

@@ -8,14 +8,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from swarm.core.estimators import BEACON_ROLES, Fix, Measurement
+from swarm.core.estimators import Fix
 from swarm.core.messages import FOREVER, Burst, Inbox, RobotSpec
-from swarm.core.plugins import load_localizer, needs_beacon_coordinates
 from swarm.core.programs.api import Action, Program
 from swarm.core.programs.beacon import BeaconProgram
-from swarm.core.programs.common import Accumulator
+from swarm.core.programs.listening import BeaconFix
 from swarm.core.rng import Stream, name_word
-from swarm.core.scenario import signal_model
 
 
 @dataclass
@@ -23,12 +21,9 @@ class AgentState:
     """Everything an agent remembers between ticks."""
 
     phase: str = "measure"  # "measure" | "move" | "done"
-    target: int = 0  # index into BEACON_ROLES while measuring
     fixes: int = 0
-    accumulators: dict[str, Accumulator] = field(default_factory=dict)
     plan: list[tuple[float, float, int]] = field(default_factory=list)  # (v, omega, ticks) segments
     last_fix: Fix | None = None
-    rejected_readings: int = 0
     frame_lost: str | None = None  # the lost beacon role, robot-only setting
     dead_reckoning: np.ndarray | None = None  # (x, y, z, heading): last fix + odometry since
 
@@ -43,11 +38,9 @@ class AgentProgram(Program):
         if spec.role != "agent":
             raise ValueError(f"{spec.id}: not an agent")
         super().__init__(spec)
-        self.layout = spec.layout
-        self.model = signal_model(spec.radio, spec.beacons.tx_power)  # it ranges the beacons
-        self.estimator = load_localizer(spec.agent.localizer)
-        self.state = AgentState(accumulators={r: Accumulator.empty(self.layout.size) for r in BEACON_ROLES})
-        self._needs_coordinates = needs_beacon_coordinates(self.estimator)
+        #: Its stop-and-listen fixes (what it heard of each beacon so far).
+        self.listening = BeaconFix(spec)
+        self.state = AgentState()
         self.live_agents = set(spec.agents)
         self.live_beacons = dict(spec.beacon_ids)
         #: Set when this agent won an election: the beacon program it becomes.
@@ -67,7 +60,7 @@ class AgentProgram(Program):
     def rejected_readings(self) -> int:
         """Readings it could not use (NaN, infinite or of the wrong shape), as an agent and as
         the beacon it may have become."""
-        return self.state.rejected_readings + (self.successor.rejected_readings if self.successor else 0)
+        return self.listening.rejected_readings + (self.successor.rejected_readings if self.successor else 0)
 
     def step(self, inbox: Inbox) -> Action | None:
         """Consume one tick's readings; decide this tick's channel, motion and transmissions."""
@@ -88,17 +81,14 @@ class AgentProgram(Program):
             state.fixes += 1
             state.phase, state.plan = "done", []
         if state.phase == "measure":
-            self._collect(inbox)
-            acc = state.accumulators[BEACON_ROLES[state.target]]
-            if acc.count.min() >= self.spec.agent.packets_per_source:
-                state.target += 1
-                if state.target == len(BEACON_ROLES):
-                    fix = self._fix()
+            fix = self.listening.add(inbox)
+            if fix is not None:
+                self._fixed(fix)
         command, channel = (0.0, 0.0), None
         if state.phase == "move":  # the radio stays off for every tick the robot moves in
             command = self._next_command()
         elif state.phase == "measure":
-            channel = self.spec.beacon_channels[BEACON_ROLES[state.target]]
+            channel = self.listening.channel
         if inbox.tick <= self._committed_until and fix is None and not events:
             return None  # the same channel, packets and command as committed
         self._committed_until = self._until(inbox.tick, moving=command != (0.0, 0.0))
@@ -115,11 +105,7 @@ class AgentProgram(Program):
             return tick + state.plan[0][2] if state.plan and state.plan[0][:2] == self._last_command else tick
         if state.phase == "done":
             return FOREVER
-        # Measuring: the target beacon's count cannot reach K before this many more inboxes.
-        acc = state.accumulators[BEACON_ROLES[state.target]]
-        missing = self.spec.agent.packets_per_source - int(acc.count.min())
-        per_tick = max(1, math.ceil(self.spec.beacons.packet_rate_hz * self.spec.dt_s - 1e-9))
-        return tick + max(1, math.ceil(missing / per_tick)) - 1
+        return self.listening.committed_until(tick)  # measuring
     def _membership(self, lost: tuple[str, ...]) -> tuple[tuple[str, str], ...]:
         """Update the roster; on a lost beacon, run the election (module docstring)."""
         events = []
@@ -130,9 +116,8 @@ class AgentProgram(Program):
             del self.live_beacons[role]
             events.append(("beacon-lost", f"{self.spec.id} saw beacon {role} ({holder}) leave"))
             # Readings of the lost beacon (and any fix in progress) are void.
-            self.state.accumulators = {r: Accumulator.empty(self.layout.size) for r in BEACON_ROLES}
-            self.state.target = 0
-            if not self._needs_coordinates:
+            self.listening.restart()
+            if not self.listening.needs_coordinates:
                 self.state.frame_lost = role
                 events.append(("frame-lost", f"{self.spec.id}: robot-only localization cannot keep the frame without {role}"))
                 continue
@@ -155,38 +140,18 @@ class AgentProgram(Program):
         self.state.phase, self.state.plan = "done", []
         return ("role-change", f"{self.spec.id} became beacon {role}")
 
-    def _collect(self, inbox: Inbox) -> None:
-        role = BEACON_ROLES[self.state.target]
-        if inbox.channel != self.spec.beacon_channels[role]:
-            return
-        if self._needs_coordinates and role not in inbox.coordinates:
-            return  # the beacons are still surveying: these packets cannot be used yet
-        acc = self.state.accumulators[role]
-        self.state.rejected_readings += acc.add(inbox.packets(role=role))
-        if role in inbox.coordinates:
-            acc.coordinates = inbox.coordinates[role]
-
-    def _fix(self) -> Fix:
+    def _fixed(self, fix: Fix) -> None:
+        """After a fix: count it, carry it forward by odometry, plan the next move."""
         state = self.state
-        measurement = Measurement(
-            layout=self.layout,
-            model=self.model,
-            observations={r: state.accumulators[r].observation() for r in BEACON_ROLES},
-            min_packets=self.spec.agent.packets_per_source,
-        )
-        fix = self.estimator(measurement, planar=self.spec.agent.planar)
         state.fixes += 1
         state.last_fix = fix
         if fix.ok:
             state.dead_reckoning = np.array([*fix.position, fix.heading], dtype=float)
-        state.accumulators = {r: Accumulator.empty(self.layout.size) for r in BEACON_ROLES}
-        state.target = 0
         if state.fixes >= self.spec.agent.fixes:
             state.phase = "done"
         else:
             state.plan = self._plan_motion(fix, state.fixes)
             state.phase = "move" if state.plan else "measure"
-        return fix
 
     def _plan_motion(self, fix: Fix, fix_index: int) -> list[tuple[float, float, int]]:
         """Segments ``(v, omega, ticks)`` to drive after fix number ``fix_index``."""

@@ -70,8 +70,8 @@ def test_bad_readings_are_counted_not_averaged():
     readings[0, 2] = np.nan
     readings[1, 0] = np.inf
     agent.step(Inbox(tick=1, channel=1, sources=(Source("A", "A", 10),), readings=readings))
-    acc = agent.state.accumulators["A"]
-    assert agent.state.rejected_readings == 2
+    acc = agent.listening.accumulators["A"]
+    assert agent.listening.rejected_readings == 2
     assert acc.count.tolist() == [9, 10, 9, 10, 10]
     assert np.allclose(acc.total / acc.count, 0.1)
 
@@ -79,7 +79,7 @@ def test_bad_readings_are_counted_not_averaged():
 def test_wrongly_shaped_readings_are_rejected():
     agent = AgentProgram(robot_spec(load_scenario(), "r1"))
     agent.step(Inbox(tick=1, channel=1, sources=(Source("A", "A", 1),), readings=np.ones((1, 3))))
-    assert agent.rejected_readings == 3 and agent.state.accumulators["A"].count.sum() == 0
+    assert agent.rejected_readings == 3 and agent.listening.accumulators["A"].count.sum() == 0
 
 
 def test_a_beacon_counts_the_readings_it_cannot_use_when_surveying_and_locating_itself():
