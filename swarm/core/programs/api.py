@@ -27,7 +27,8 @@ Commitments make a swarm fast: a program that knows it will do the same for the 
 (stand and listen until it has enough packets, drive a straight segment, serve as a beacon)
 says ``until=k + n``; the medium then needs no answer from it before tick ``k + n + 1`` and
 sends the inboxes of those ticks in one batch. ``step`` is still called on every one of them, to
-collect what they carry, and answers ``None`` (its last action again) or the same action. A
+collect what they carry, and answers ``None`` (its last action again), ``Action(keep=True,
+events=...)`` to say something meanwhile, or the same action. A
 program that commits to nothing answers every tick, which is correct but slower. A change of
 membership (an inbox whose ``lost`` is not empty) cancels every commitment, so that robots can
 react to it.
@@ -73,6 +74,10 @@ class Action:
         It has finished its task; a run ends when every agent's program is done.
     events : tuple of (str, str)
         ``(kind, text)`` pairs for the run's log and recording.
+    keep : bool
+        Keep doing what the last action said (its listen, transmit, drive, until and done) and
+        take only ``pose`` and ``events`` from this one: how a program publishes within a
+        commitment. ``None`` is ``Action(keep=True)``.
 
     An action the robot cannot carry out is refused and counted as a rejection of that robot
     (listed in the launch summary): an unknown channel, a command beyond the motors' limits or
@@ -87,6 +92,7 @@ class Action:
     until: int | None = None
     done: bool = False
     events: tuple[tuple[str, str], ...] = ()
+    keep: bool = False
 
 
 class Program:

@@ -90,6 +90,8 @@ class ProgramHost:
         elif type(action) is not Action:
             self._refuse("bad-action", f"step returned {type(action).__name__}, not an Action")
             action = Action()
+        if action.keep and standing is not None:
+            return Step(self._again(standing, tick), self._pose(action.pose, tick), self._events(action.events))
         reply = self._reply(action, tick)
         if standing is not None and standing.committed_until >= tick and not reply.acts_as(standing):
             self._refuse("broken-commitment", f"tick {tick} changes the action committed until tick {standing.until}")
