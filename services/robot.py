@@ -138,6 +138,7 @@ class Robot:
         # that runs past the spec's timeout is a hung program (serve).
         self.stepping_since: float | None = None
         self.stepping_thread: int | None = None
+        self.stepping_tick = -1
         self.expected_tick = 0  # the first tick of the next batch to run
         self.outbox = Outbox()
         self.batch_ends: deque[int] = deque(maxlen=RESEND_BATCHES)  # last ticks of recent batches
@@ -211,7 +212,7 @@ class Robot:
         self.batch_ends.append(inboxes[-1].tick)
         self.stepping_thread = threading.get_ident()
         for inbox in inboxes:
-            self.stepping_since = time.monotonic()
+            self.stepping_tick, self.stepping_since = inbox.tick, time.monotonic()
             step = self.host.step(inbox)
             self.stepping_since = None
             self._publish(inbox.tick, step)
@@ -277,10 +278,9 @@ class Robot:
             return
         frame = sys._current_frames().get(self.stepping_thread)
         where = "".join(traceback.format_stack(frame)) if frame is not None else "(its stack is gone)\n"
-        self.log.error("the robot program hung: its step has run for more than %.1f s; it is at\n%s", timeout, where)
-        self.bus.put(self.keys.event(self.id), codec.encode_event(
-            self.expected_tick, "program-hung", self.id, f"step ran for more than {timeout:.1f} s; leaving the swarm"))
-        logging.shutdown()
+        self.log.error("the robot program hung: its step of tick %d has run for more than %.1f s; leaving the "
+                       "swarm. It is at\n%s", self.stepping_tick, timeout, where)
+        logging.shutdown()  # flush the log: nothing else gets out of a process that cannot close
         os._exit(ExitCode.PROGRAM_FAILED)
 
     def _told_to_stop(self, payload: bytes) -> bool:
