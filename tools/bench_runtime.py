@@ -8,6 +8,10 @@ For each N it measures, side by side in one run on this machine:
   list; ``--insecure`` measures it without);
 - ``insecure`` (with ``--compare-security``): the same swarm right after it, without
   authentication or access control, and the secure run's cost against it;
+- ``program`` (with ``--program REF``): the same swarm right after it, every agent running the
+  user's robot program ``REF`` (``path/file.py:Class`` or ``module:Class``), and its speed
+  against the built-in agent's (``tools/programs/static_agent.py`` does what the built-in
+  agent does here, on the public API);
 - ``null``: N processes that only answer the tick (decode the Inbox, encode a Reply) over the
   same transport, driven by this process (with ``--transport router`` that is the naive one);
 - ``naive``: the same null swarm through a separate router process (one put per robot per tick,
@@ -21,7 +25,8 @@ shares with the other robots: they are forked by one spawner, see services/spawn
 medium's and the recorder's RSS; plus the ratios runtime/null and null/naive.
 Timing figures belong here, never in tests (the machine is shared and noisy).
 
-    python tools/bench_runtime.py [--quick | --max] [--insecure | --compare-security] [--json PATH]
+    python tools/bench_runtime.py [--quick | --max] [--insecure | --compare-security]
+                                  [--program REF] [--json PATH]
 """
 
 from __future__ import annotations
@@ -44,6 +49,7 @@ from swarm.wire.bus import Bus, BusConfig  # noqa: E402
 from swarm.wire.keys import Keys  # noqa: E402
 from services.launcher import Launcher, free_port  # noqa: E402
 from swarm.core.messages import Inbox, Reply  # noqa: E402
+from swarm.core.plugins import absolute_reference  # noqa: E402
 from swarm.runtime.process import Mailbox, output_path  # noqa: E402
 
 DEFAULT_NS = (8, 16, 32, 64, 128)
@@ -58,12 +64,14 @@ def ticks_for(n: int) -> int:
     return max(150, 6000 // n)
 
 
-def scenario_toml(n: int, ticks: int, seed: int = 1) -> str:
-    """3 beacons on the 4 m triangle + n - 3 static agents spread over the arena."""
+def scenario_toml(n: int, ticks: int, seed: int = 1, program: str | None = None) -> str:
+    """3 beacons on the 4 m triangle + n - 3 static agents spread over the arena, running the
+    built-in agent or ``program``."""
     rng = np.random.default_rng(seed)
     lines = [
         f'name = "bench-{n}"', f"seed = {seed}", f"dt_s = {DT_S}", f"max_ticks = {ticks}", "channels = [1, 2, 3]",
-        "[agent]", "fixes = 1000000", "[agent.motion]", 'mode = "static"',
+        "[agent]", "fixes = 1000000", *([f"program = {json.dumps(program)}"] if program else []),
+        "[agent.motion]", 'mode = "static"',
     ]
     for role, (x, y), ch in (("A", (0.0, 0.0), 1), ("B", (4.0, 0.0), 2), ("C", (2.0, 3.4641016151377544), 3)):
         lines += ["[[robots]]", f'id = "{role}"', f'role = "beacon-{role}"', f"position = [{x}, {y}, 0.0]", f"channel = {ch}"]
@@ -98,12 +106,13 @@ def pss_mib(pid: int) -> float:
     return _kib_field_mib(f"/proc/{pid}/smaps_rollup", "Pss:")
 
 
-def measure_runtime(n: int, ticks: int, transport: str, workdir: Path, insecure: bool = False) -> dict:
-    """Run the real swarm (secured unless ``insecure``); figures from the medium's timing and
-    /proc of every process."""
-    path = workdir / f"bench-{n}.toml"
-    path.write_text(scenario_toml(n, ticks))
-    name = f"{n}-{transport}{'-insecure' if insecure else ''}"
+def measure_runtime(n: int, ticks: int, transport: str, workdir: Path, insecure: bool = False,
+                    program: str | None = None) -> dict:
+    """Run the real swarm (secured unless ``insecure``; its agents running ``program``, else the
+    built-in agent); figures from the medium's timing and /proc of every process."""
+    name = f"{n}-{transport}{'-insecure' if insecure else ''}{'-program' if program else ''}"
+    path = workdir / f"bench-{name}.toml"
+    path.write_text(scenario_toml(n, ticks, program=program))
     launcher = Launcher(path, record=workdir / f"bench-{name}.rrd", transport=transport, log_dir=workdir / f"logs-{name}",
                         insecure=insecure)
     try:
@@ -124,7 +133,8 @@ def measure_runtime(n: int, ticks: int, transport: str, workdir: Path, insecure:
     if not ok or not timing:
         raise RuntimeError(f"runtime N={n} did not finish: {launcher.progress.detail}; logs in {launcher.log_dir}")
     return {
-        "n": n, "pattern": "insecure" if insecure else "runtime", "transport": transport, "secured": not insecure,
+        "n": n, "pattern": "program" if program else "insecure" if insecure else "runtime", "transport": transport,
+        "secured": not insecure, **({"program": program} if program else {}),
         "ticks": timing["ticks"],
         "ticks_per_s": timing["ticks_per_s"], "rtf": timing["ticks_per_s"] * DT_S,
         "p50_ms": timing["p50_ms"], "p99_ms": timing["p99_ms"],
@@ -221,25 +231,29 @@ def measure_null(n: int, ticks: int, pattern: str, workdir: Path, transport: str
 
 def bench(
     ns, transport: str = "embedded", workdir: Path | None = None, out=sys.stdout, ticks: int | None = None,
-    security: str = "on",
+    security: str = "on", program: str | None = None,
 ) -> list[dict]:
     """Measure every pattern at every N (``ticks`` each, by default :func:`ticks_for` N), the
     runtime secured (``security`` ``on``), not (``off``) or both one after the other
-    (``compare``); returns the rows (and prints them as they come)."""
+    (``compare``), and with ``program`` the same swarm running that program; returns the rows
+    (and prints them as they come)."""
     workdir = workdir or Path(tempfile.mkdtemp(prefix="bench-runtime-"))
     rows = []
     for n in ns:
         count = ticks or ticks_for(n)
         runtime = measure_runtime(n, count, transport, workdir, insecure=security == "off")
         insecure = [measure_runtime(n, count, transport, workdir, insecure=True)] if security == "compare" else []
+        users = [measure_runtime(n, count, transport, workdir, insecure=security == "off", program=program)] if program else []
         null, naive = measure_null(n, count, "null", workdir, transport), measure_null(n, count, "naive", workdir)
-        for row in [runtime, *insecure]:
+        for row in users:  # the user's program against the built-in agent, same swarm, same security
+            row["program_speed"] = row["ticks_per_s"] / runtime["ticks_per_s"]
+        for row in [runtime, *insecure, *users]:
             row["ratio_to_null"] = row["ticks_per_s"] / null["ticks_per_s"]
             row["ratio_to_naive"] = row["ticks_per_s"] / naive["ticks_per_s"]
         for row in insecure:  # what security costs: the secure run's time per tick over the insecure one's
             row["security_cost"] = row["ticks_per_s"] / runtime["ticks_per_s"] - 1.0
         null["ratio_to_naive"] = null["ticks_per_s"] / naive["ticks_per_s"]
-        group = [runtime, *insecure, null, naive]
+        group = [runtime, *insecure, *users, null, naive]
         rows += group
         for row in group:
             print(format_row(row), file=out, flush=True)
@@ -258,8 +272,10 @@ def format_row(row: dict) -> str:
         ratio = f"{row['ratio_to_naive']:.2f} x naive"
     if "security_cost" in row:
         ratio += f"; security costs {100 * row['security_cost']:+.1f} % per tick"
+    if "program_speed" in row:
+        ratio += f"; {row['program_speed']:.2f} x the built-in agent's speed"
     extra = ""
-    if row["pattern"] in ("runtime", "insecure"):
+    if row["pattern"] in ("runtime", "insecure", "program"):
         extra = (f"  ({'secured, ' if row['secured'] else 'no security, '}started in {row['start_s']:.1f} s; robot PSS {row['pss_mib_robot']:.1f} MiB; "
                  f"medium {row['rss_mib_medium']:.0f} MiB, recorder {row['rss_mib_recorder']:.0f} MiB)")
     return (f"{row['n']:>4} {row['pattern']:<8} {row['ticks_per_s']:>8.0f} {row['rtf']:>5.2f} {row['p50_ms']:>7.2f} "
@@ -280,6 +296,8 @@ def main(argv: list[str] | None = None) -> int:
     security.add_argument("--insecure", action="store_true", help="measure the runtime without security")
     security.add_argument("--compare-security", action="store_true",
                           help="measure the runtime secured and then without security, at each N")
+    parser.add_argument("--program", default=None, metavar="REF",
+                        help="also run the swarm with every agent running this robot program (path/file.py:Class)")
     parser.add_argument("--json", default=None, type=output_path, help="write the rows as JSON here")
     args = parser.parse_args(argv)
     if args.n and min(args.n) < 4:
@@ -290,7 +308,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bench_runtime: N = {list(ns)}, dt = {DT_S * 1e3:.0f} ms, {os.cpu_count()} cores; runtime transport "
           f"{args.transport}, security {dict(on='on', off='off', compare='on, then off')[mode]}")
     print(HEADER)
-    rows = bench(ns, args.transport, security=mode)
+    program = absolute_reference(args.program, Path.cwd()) if args.program else None
+    rows = bench(ns, args.transport, security=mode, program=program)
     print(f"bench_runtime: {time.monotonic() - started:.0f} s")
     if args.json:
         Path(args.json).write_text(json.dumps({"dt_s": DT_S, "transport": args.transport, "rows": rows}, indent=2))

@@ -41,23 +41,18 @@ class Formation(swarm.Program):
         self.listening = swarm.BeaconFix(spec)
         self.fixes = 0
         self.segments: list[tuple[float, float, int]] = []  # (v m/s, omega rad/s, ticks) still to drive
-        self.busy_until = -1  # the last tick the current action is committed to
 
     def step(self, inbox: swarm.Inbox) -> swarm.Action | None:
-        if inbox.tick <= self.busy_until:
-            if not self.segments:
-                self.listening.add(inbox)  # listening: no fix can complete before busy_until
-            return None  # as committed: listening on, the segment under way, or done
+        fix = self.listening.add(inbox)  # readings count only while tuned to a beacon
+        if inbox.tick <= self.committed_until:
+            return None  # as committed: listening (no fix completes sooner), driving, or done
         if self.segments:
             return self._drive(inbox.tick)
-        fix = self.listening.add(inbox)
         if fix is None:
-            self.busy_until = self.listening.committed_until(inbox.tick)
-            return swarm.Action(listen=self.listening.channel, until=self.busy_until)
+            return swarm.Action(listen=self.listening.channel, until=self.listening.committed_until(inbox.tick))
         self.fixes += 1
         if fix.ok and np.hypot(*(self.slot - fix.position[:2])) <= self.tolerance_m or self.fixes >= self.max_fixes:
-            self.busy_until = swarm.FOREVER
-            return swarm.Action(pose=fix, done=True, until=self.busy_until)
+            return swarm.Action(pose=fix, done=True, until=swarm.FOREVER)
         self.segments = self._plan(fix)
         action = self._drive(inbox.tick)
         return swarm.Action(drive=action.drive, pose=fix, until=action.until)
@@ -78,5 +73,4 @@ class Formation(swarm.Program):
     def _drive(self, tick: int) -> swarm.Action:
         """Start the next segment: its command for all its ticks, radio off."""
         v, omega, ticks = self.segments.pop(0)
-        self.busy_until = tick + ticks - 1
-        return swarm.Action(drive=(v, omega), until=self.busy_until)
+        return swarm.Action(drive=(v, omega), until=tick + ticks - 1)

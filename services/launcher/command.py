@@ -52,7 +52,8 @@ class ProgressLine:
         if now - self.last < (0.2 if tty else 2.0):
             return
         self.last = now
-        text = f"[swarm {launcher.run_id}] tick {launcher.progress.tick:>7}  fixes {len(launcher.records)}/{launcher.fixes_expected}"
+        expected = "" if launcher.fixes_expected is None else f"/{launcher.fixes_expected}"
+        text = f"[swarm {launcher.run_id}] tick {launcher.progress.tick:>7}  fixes {len(launcher.records)}{expected}"
         self.stream.write(("\r" + text) if tty else (text + "\n"))
         self.stream.flush()
 

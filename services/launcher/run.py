@@ -52,7 +52,7 @@ from services.launcher.summary import Progress, rejection_totals, run_exit_code,
 from services.launcher.supervision import Child, Supervisor, free_port, wait_listening
 from swarm.core.evaluate import FixRecord, ScoredFixes
 from swarm.core.messages import END_STATES
-from swarm.core.scenario import Scenario, load_scenario
+from swarm.core.scenario import BUILTIN_PROGRAMS, Scenario, load_scenario
 from swarm.runtime.outputs import partial_path
 from swarm.runtime.process import Mailbox, Rejections, writable_output
 from swarm.runtime.security import make_tls, private_folder, read_credentials, write_run_security
@@ -263,7 +263,12 @@ class Launcher:
         return self.scorer.records
 
     @property
-    def fixes_expected(self) -> int:
+    def fixes_expected(self) -> int | None:
+        """The fixes the agents are to make: known for the built-in agent program (``agent.fixes``
+        each), not for a user's, which decides itself when it is done."""
+        builtin = BUILTIN_PROGRAMS["agent"]
+        if any(self.scenario.program_of(self.scenario.robot(a))[0] != builtin for a in self.agents):
+            return None
         return len(self.agents) * self.scenario.agent.fixes
 
     @property

@@ -65,3 +65,11 @@ def test_every_relative_link_reaches_a_file_of_the_repository(document, target):
 def test_the_readme_is_a_five_minute_read():
     lines = (ROOT / "README.md").read_text().splitlines()
     assert len(lines) <= README_MAX_LINES
+
+
+@pytest.mark.parametrize("name", ["my_robot.py", "scenario.toml", "test_my_robot.py"])
+def test_the_readmes_own_robot_is_the_example_the_tests_run(name):
+    # "Write your own robot" shows examples/first-robot file by file; CI runs that example.
+    block = re.search(rf"^```\w*\n# {re.escape(name)}\n(.*?)^```", (ROOT / "README.md").read_text(), re.MULTILINE | re.DOTALL)
+    assert block is not None, f"README.md shows no {name}"
+    assert block.group(1) == (ROOT / "examples" / "first-robot" / name).read_text()

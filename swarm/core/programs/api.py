@@ -100,12 +100,16 @@ class Program:
 
     Subclasses define :meth:`step`; a constructor that takes params calls
     ``super().__init__(spec)`` first. Attributes: :attr:`spec` (the robot's
-    :class:`~swarm.core.messages.RobotSpec`) and :attr:`random` (a numpy generator seeded for this
-    run and robot).
+    :class:`~swarm.core.messages.RobotSpec`), :attr:`random` (a numpy generator seeded for this
+    run and robot) and :attr:`committed_until`, which the runtime keeps: the last tick the
+    robot's current action stands for (-1 when none; a change of membership resets it), so that
+    ``if inbox.tick <= self.committed_until: return None`` is all a program needs to keep its
+    commitments.
     """
 
     def __init__(self, spec: RobotSpec) -> None:
         self.spec = spec
+        self.committed_until = -1
         self._random: np.random.Generator | None = None
 
     @property

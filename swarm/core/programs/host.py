@@ -20,7 +20,7 @@ import numpy as np
 from swarm.core.estimators import Fix
 from swarm.core.messages import RADIO_OFF, Burst, Inbox, PublishedFix, Reply, RobotSpec
 from swarm.core.plugins import load_program
-from swarm.core.programs.api import Action
+from swarm.core.programs.api import Action, Program
 from swarm.core.scenario import BEACON_ROLE_NAMES, BUILTIN_PROGRAMS
 
 #: The kinds of refused action a host counts (its robot's rejections).
@@ -60,6 +60,7 @@ class ProgramHost:
         if program is None:
             program = load_program(program_reference(spec), spec.params)(spec, **spec.params)
         self.program = program
+        self._keeps_commitments = isinstance(program, Program)
         self.refused: Counter[str] = Counter()
         self.fixes = 0
         self.done = False
@@ -81,6 +82,7 @@ class ProgramHost:
         tick = inbox.tick
         if inbox.lost:  # a change of membership cancels every commitment (the medium's rule)
             self.standing = None
+            self._tell(-1)
         action = self.program.step(inbox)
         standing = self.standing
         if action is None:
@@ -97,8 +99,14 @@ class ProgramHost:
             self._refuse("broken-commitment", f"tick {tick} changes the action committed until tick {standing.until}")
             reply = self._again(standing, tick)
         self.standing, self.done = reply, reply.done
+        self._tell(reply.committed_until)
         pose = self._pose(action.pose, tick)
         return Step(reply, pose, self._events(action.events))
+
+    def _tell(self, committed_until: int) -> None:
+        """Keep the program's :attr:`Program.committed_until` (a duck-typed program has none)."""
+        if self._keeps_commitments:
+            self.program.committed_until = committed_until
 
     def _again(self, standing: Reply, tick: int) -> Reply:
         """The standing reply, as the reply of ``tick``."""

@@ -2,6 +2,7 @@
 actions is carried out, what is refused and counted, and how it is loaded."""
 
 import importlib.metadata
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -186,3 +187,12 @@ def test_the_built_in_localizers_are_entry_points_of_the_installed_package():
     assert {"paper", "ml", "surveyed"} <= names
     for name in ("paper", "ml", "surveyed"):
         assert plugins.load_localizer(name) is swarm.get_estimator(name)
+
+
+def test_the_benchmarks_user_agent_on_the_public_api_gives_the_built_in_agents_fixes():
+    # tools/programs/static_agent.py is what bench_runtime --program measures against the built-in agent.
+    path = Path(__file__).resolve().parents[4] / "tools" / "programs" / "static_agent.py"
+    static = ['agent.motion.mode="static"', "agent.fixes=1000000", "max_ticks=400"]
+    builtin = run_batch(load_scenario(overrides=static)).fixes
+    user = run_batch(load_scenario(overrides=[*static, f'agent.program="{path}:StaticAgent"'])).fixes
+    assert len(builtin) == 2 * (400 // 30) and [f.to_dict() for f in user] == [f.to_dict() for f in builtin]
