@@ -1,0 +1,1 @@
+"""Tracking while moving: odometry, an EKF, its posterior Cramer-Rao bound."""
