@@ -60,7 +60,9 @@ def receiver_ranges(pose: np.ndarray, offsets: np.ndarray, transmitter_xy: np.nd
     return np.array(distance), np.array(gradient).reshape(len(distance), 3)
 
 
-def reading_model(model: RadioModel, distance: np.ndarray, packets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def reading_model(
+    model: RadioModel, distance: np.ndarray, packets: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean, slope and variance of the mean of ``packets`` readings at ``distance`` (m).
 
     Returns

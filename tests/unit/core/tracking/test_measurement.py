@@ -42,7 +42,9 @@ def test_a_receiver_on_the_transmitter_has_no_gradient():
     assert np.all(np.isfinite(gradient[1:]))
 
 
-@pytest.mark.parametrize("model", [WebotsModel(power=2.0, sigma=0.2), LogDistanceModel(p0_dbm=-45.0, exponent=2.7, sigma_db=3.0)])
+@pytest.mark.parametrize("model", [
+    WebotsModel(power=2.0, sigma=0.2), LogDistanceModel(p0_dbm=-45.0, exponent=2.7, sigma_db=3.0),
+])
 def test_reading_model_is_the_models_moments_and_their_slope(model):
     distance, packets = np.array([0.5, 1.0, 3.0]), np.array([1, 10, 100])
     mean, slope, variance = reading_model(model, distance, packets)
@@ -50,7 +52,8 @@ def test_reading_model_is_the_models_moments_and_their_slope(model):
     np.testing.assert_allclose(mean, m)
     np.testing.assert_allclose(variance, s**2)
     step = 1e-6
-    numeric = (model.reading_moments(distance + step, packets)[0] - model.reading_moments(distance - step, packets)[0]) / (2 * step)
+    plus, minus = model.reading_moments(distance + step, packets)[0], model.reading_moments(distance - step, packets)[0]
+    numeric = (plus - minus) / (2 * step)
     np.testing.assert_allclose(slope, numeric, rtol=1e-6)
 
 

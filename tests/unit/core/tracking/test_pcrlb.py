@@ -83,7 +83,8 @@ def test_without_readings_the_bound_is_dead_reckoning():
         f, g = jacobians(poses[k - 1], increments[k - 1])
         p = f @ p @ f.T + g @ NOISE.increment_covariance(increments[k - 1]) @ g.T
         expected.append(p)
-    bound = pcrlb(poses, increments, [[] for _ in range(ticks)], LAYOUT, WebotsModel(), NOISE, np.linalg.inv(expected[0]))
+    no_readings = [[] for _ in range(ticks)]
+    bound = pcrlb(poses, increments, no_readings, LAYOUT, WebotsModel(), NOISE, np.linalg.inv(expected[0]))
     np.testing.assert_allclose(bound, np.array(expected), rtol=1e-8, atol=1e-14)
 
 
