@@ -27,8 +27,8 @@ information form, valid for additive Gaussian process noise with any ``Q >= 0``,
 
     J_{k+1} = (Q + F J_k^-1 F^T)^-1 + J_z,
 
-is what :func:`pcrlb` uses, rewritten so that ``J_k`` need not be invertible either (a flat
-prior): with ``F`` invertible (``det F = 1``) and ``Qt = F^-1 Q F^-T``,
+is what :func:`trajectory_pcrlb` uses, rewritten so that ``J_k`` need not be invertible
+either (a flat prior): with ``F`` invertible (``det F = 1``) and ``Qt = F^-1 Q F^-T``,
 
     (Q + F J^-1 F^T)^-1 = F^-T J (I + Qt J)^-1 F^-1,
 
@@ -108,7 +108,7 @@ def bound_of(information: np.ndarray) -> np.ndarray:
     return 0.5 * (out + out.T)
 
 
-def pcrlb(
+def trajectory_pcrlb(
     poses: np.ndarray,
     increments: np.ndarray,
     heard: Sequence[Sequence[Heard]],

@@ -12,7 +12,7 @@ from swarm.core.radio import LogDistanceModel, WebotsModel
 from swarm.core.tracking import ekf
 from swarm.core.tracking.ekf import TrackState, predict, update
 from swarm.core.tracking.odometry import OdometryNoise, propagate
-from swarm.core.tracking.pcrlb import pcrlb, position_rms_bound
+from swarm.core.tracking.pcrlb import position_rms_bound, trajectory_pcrlb
 
 BEACONS = np.array([[0.0, 0.0], [4.0, 0.0], [2.0, 3.5]])
 LAYOUT = enhanced_layout()
@@ -189,7 +189,7 @@ def track(sigma: float, seed: int):
     poses, increments = circle()
     packets = np.ones(LAYOUT.size, dtype=int)
     heard = [[(BEACONS[k % 3], packets)] for k in range(TICKS)]
-    bound = pcrlb(poses, increments, heard, LAYOUT, model, NOISE, np.linalg.inv(PRIOR))
+    bound = trajectory_pcrlb(poses, increments, heard, LAYOUT, model, NOISE, np.linalg.inv(PRIOR))
     rng = np.random.default_rng(seed)
     squared, nees = np.empty((RUNS, TICKS)), np.empty((RUNS, TICKS))
     for run in range(RUNS):

@@ -12,9 +12,9 @@ from swarm.core.tracking.odometry import OdometryNoise, jacobians
 from swarm.core.tracking.pcrlb import (
     information_step,
     measurement_information,
-    pcrlb,
     position_rms_bound,
     tichavsky_step,
+    trajectory_pcrlb,
 )
 
 BEACONS = np.array([[0.0, 0.0], [4.0, 0.0], [2.0, 3.5]])
@@ -40,7 +40,8 @@ def test_a_static_robot_with_a_flat_prior_meets_the_single_shot_bound(model, rep
     ticks = 3 * repeats
     k = np.full(LAYOUT.size, packets)
     heard = [[(BEACONS[t % 3], k)] for t in range(ticks)]
-    bound = pcrlb(np.tile(pose, (ticks, 1)), np.zeros((ticks - 1, 2)), heard, LAYOUT, model, NOISE, np.zeros((3, 3)))
+    poses, still = np.tile(pose, (ticks, 1)), np.zeros((ticks - 1, 2))
+    bound = trajectory_pcrlb(poses, still, heard, LAYOUT, model, NOISE, np.zeros((3, 3)))
     beacons3 = np.column_stack([BEACONS, np.zeros(3)])
     single = crlb(beacons3, np.array([pose[0], pose[1], 0.0, pose[2]]), LAYOUT, model, packets * repeats,
                   setting="known-beacons", planar=True)
@@ -84,7 +85,8 @@ def test_without_readings_the_bound_is_dead_reckoning():
         p = f @ p @ f.T + g @ NOISE.increment_covariance(increments[k - 1]) @ g.T
         expected.append(p)
     no_readings = [[] for _ in range(ticks)]
-    bound = pcrlb(poses, increments, no_readings, LAYOUT, WebotsModel(), NOISE, np.linalg.inv(expected[0]))
+    prior = np.linalg.inv(expected[0])
+    bound = trajectory_pcrlb(poses, increments, no_readings, LAYOUT, WebotsModel(), NOISE, prior)
     np.testing.assert_allclose(bound, np.array(expected), rtol=1e-8, atol=1e-14)
 
 
@@ -112,7 +114,8 @@ def test_a_receiver_without_packets_adds_no_information():
 
 def test_the_inputs_must_line_up():
     with pytest.raises(ValueError):
-        pcrlb(np.zeros((3, 3)), np.zeros((1, 2)), [[], [], []], LAYOUT, WebotsModel(), NOISE, np.eye(3))
+        trajectory_pcrlb(np.zeros((3, 3)), np.zeros((1, 2)), [[], [], []], LAYOUT, WebotsModel(), NOISE,
+                         np.eye(3))
 
 
 def test_position_rms_bound_is_the_root_of_the_position_trace():
