@@ -74,7 +74,7 @@ def measurement_information(
     """
     packets = np.asarray(packets)
     distance, gradient = receiver_ranges(pose, layout.positions, np.asarray(transmitter_xy, dtype=float))
-    info = np.where(packets > 0, model.range_information(distance, np.maximum(packets, 1)), 0.0)
+    info = np.where(packets > 0, model.range_information(distance, packets), 0.0)
     return (gradient * info[:, None]).T @ gradient
 
 

@@ -78,4 +78,3 @@ def test_standing_still_is_certain_and_the_drift_grows_with_the_distance():
 def test_noise_must_be_finite_and_non_negative(values):
     with pytest.raises(ValueError):
         OdometryNoise(*values)
-
