@@ -48,11 +48,11 @@ from services.launcher.plan import (
     scenario_args,
     security_mode,
 )
-from services.launcher.summary import Progress, rejection_totals, run_exit_code, run_summary
+from services.launcher.summary import Progress, fixes_expected, rejection_totals, run_exit_code, run_summary
 from services.launcher.supervision import Child, Supervisor, free_port, wait_listening
 from swarm.core.evaluate import FixRecord, ScoredFixes
 from swarm.core.messages import END_STATES
-from swarm.core.scenario import BUILTIN_PROGRAMS, Scenario, load_scenario
+from swarm.core.scenario import Scenario, load_scenario
 from swarm.runtime.outputs import partial_path
 from swarm.runtime.process import Mailbox, Rejections, writable_output
 from swarm.runtime.security import make_tls, private_folder, read_credentials, write_run_security
@@ -264,12 +264,7 @@ class Launcher:
 
     @property
     def fixes_expected(self) -> int | None:
-        """The fixes the agents are to make: known for the built-in agent program (``agent.fixes``
-        each), not for a user's, which decides itself when it is done."""
-        builtin = BUILTIN_PROGRAMS["agent"]
-        if any(self.scenario.program_of(self.scenario.robot(a))[0] != builtin for a in self.agents):
-            return None
-        return len(self.agents) * self.scenario.agent.fixes
+        return fixes_expected(self.scenario)
 
     @property
     def finished(self) -> bool:

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
 from swarm.core.evaluate import FixRecord, per_robot_table
-from swarm.core.scenario import Scenario
+from swarm.core.scenario import BUILTIN_PROGRAMS, Scenario
 from swarm.runtime.exits import ExitCode
 
 @dataclass
@@ -55,6 +55,15 @@ class Progress:
             self.rejections[source] = dict(event["rejections"])
         if event.get("timing") and source == "medium":
             self.timing = dict(event["timing"])
+
+
+def fixes_expected(scenario: Scenario) -> int | None:
+    """The fixes the agents are to make: known for the built-in agent program (``agent.fixes``
+    each), not for a user's, which decides itself when it is done."""
+    agents = [r for r in scenario.robots if r.role == "agent"]
+    if any(scenario.program_of(r)[0] != BUILTIN_PROGRAMS["agent"] for r in agents):
+        return None
+    return len(agents) * scenario.agent.fixes
 
 
 def run_exit_code(state: str, crashed: list[dict]) -> ExitCode:

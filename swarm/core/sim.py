@@ -11,11 +11,14 @@ that raises (its robot process would exit), with the traceback in a ``program-fa
 from __future__ import annotations
 
 import traceback
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from swarm.core.scenario import Scenario
 from swarm.core.evaluate import FixRecord, score
-from swarm.core.messages import Reply
+from swarm.core.messages import Inbox, Reply
 from swarm.core.programs import ProgramHost, robot_spec
 from swarm.core.world import World
 
@@ -37,8 +40,13 @@ class BatchResult:
     links: dict[tuple[str, str], int] = field(default_factory=dict)
 
 
-def run_batch(scenario: Scenario) -> BatchResult:
-    """Run ``scenario`` to completion (every agent done) or ``max_ticks``."""
+def run_batch(scenario: Scenario, observe: Callable[[int, np.ndarray, Mapping[str, Inbox]], None] | None = None) -> BatchResult:
+    """Run ``scenario`` to completion (every agent done) or ``max_ticks``.
+
+    ``observe(tick, truth, inboxes)``, when given, sees every tick before the robots step: every
+    robot's true pose ``(x, y, z, heading)`` in the global frame, (N, 4) in the scenario's robot
+    order, and the inboxes the live robots are handed (benchmarks measure against the truth of
+    every tick, which the robots never see)."""
     world = World(scenario)
     hosts = {rid: ProgramHost(robot_spec(scenario, rid)) for rid in world.ids}
     agents = [rid for rid in world.ids if hosts[rid].spec.role == "agent"]
@@ -65,6 +73,8 @@ def run_batch(scenario: Scenario) -> BatchResult:
             drop(fault.target, tick, "robot-lost", f"{fault.action}ed")
             membership_changed = True
         truth = world.truth()
+        if observe is not None:
+            observe(tick, truth, inboxes)
         replies = {}
         for rid, host in list(live.items()):
             try:

@@ -79,6 +79,11 @@ class MotionConfig:
     frame, chosen from its own fix) and drive toward it, at most ``max_step_m`` (so that a bad fix
     cannot send the robot far away). ``line``: drive ``step_m`` straight ahead after every
     ``fixes_per_stop`` fixes. ``static``: never move.
+
+    ``speed_mps`` and ``turn_rate_rps`` are the motors' limits, for every program. Odometry: a
+    tick's measured ``(distance d, turn dh)`` is ``(d (1 + s n1), dh (1 + s n2) + c |d| n3)``
+    with ``s = odometry_sigma`` (relative) and ``c = odometry_drift_rad_per_m`` (a heading drift
+    that grows with the distance driven), ``n`` standard normal from the run's ``odometry`` stream.
     """
 
     mode: Literal["random", "line", "static"] = "random"
@@ -88,6 +93,7 @@ class MotionConfig:
     step_m: float = 0.5
     fixes_per_stop: int = 1
     odometry_sigma: float = 0.01
+    odometry_drift_rad_per_m: float = 0.0
     max_step_m: float = 2.0
 
 

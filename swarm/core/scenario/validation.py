@@ -121,6 +121,7 @@ def _check_agent(scenario: Scenario, checks: _Checks) -> None:
     checks.at_least("agent.motion.step_m", motion.step_m, 0.0)
     checks.at_least("agent.motion.fixes_per_stop", motion.fixes_per_stop, 1)
     checks.at_least("agent.motion.odometry_sigma", motion.odometry_sigma, 0.0)
+    checks.at_least("agent.motion.odometry_drift_rad_per_m", motion.odometry_drift_rad_per_m, 0.0)
     checks.at_least("agent.motion.max_step_m", motion.max_step_m, 0.0, strict=True)
     try:
         localizer = load_localizer(agent.localizer)

@@ -1,8 +1,10 @@
 """Motion: a unicycle integrated per tick, commands clamped to the motors, noisy odometry.
 
 Euler with the heading at the start of the tick: ``x += v dt cos(h)``, ``y += v dt sin(h)``,
-``h += omega dt``. Odometry replies the commanded displacement with relative noise
-``odometry_sigma`` on distance and turn. A robot cannot drive faster than its motors: a command
+``h += omega dt``. Odometry reports the commanded displacement ``(d, dh) = (v dt, omega dt)``
+with relative noise ``s = odometry_sigma`` on distance and turn and a heading drift ``c =
+odometry_drift_rad_per_m`` per metre: ``(d (1 + s n1), dh (1 + s n2) + c |d| n3)`` (the model
+:class:`swarm.core.tracking.OdometryNoise` filters with). A robot cannot drive faster than its motors: a command
 beyond ``speed_mps`` / ``turn_rate_rps`` is clamped to them, and a non-finite one is no motion
 (both listed as clamped), so no reply can take a pose, and the packets sent from it, to inf or
 NaN.
@@ -23,10 +25,11 @@ STILL = (0.0, 0.0)
 
 class Motion:
     """The motion of a scenario's robots: ``dt_s`` per tick, the motors' limits and the
-    odometry noise (``sigma``, drawn from ``odometry``)."""
+    odometry noise (``sigma``, ``drift``, drawn from ``odometry``)."""
 
-    def __init__(self, dt_s: float, speed_mps: float, turn_rate_rps: float, sigma: float, odometry: Stream) -> None:
-        self.dt_s, self.sigma, self._odometry = dt_s, sigma, odometry
+    def __init__(self, dt_s: float, speed_mps: float, turn_rate_rps: float, sigma: float, odometry: Stream,
+                 drift: float = 0.0) -> None:
+        self.dt_s, self.sigma, self.drift, self._odometry = dt_s, sigma, drift, odometry
         # A hair above the limits: the agents' plans reach them up to rounding (swarm.core.programs).
         self.max_speed = speed_mps * (1.0 + 1e-9)
         self.max_turn = turn_rate_rps * (1.0 + 1e-9)
@@ -63,6 +66,11 @@ class Motion:
             poses[i, 0] += v * dt * np.cos(h)
             poses[i, 1] += v * dt * np.sin(h)
             poses[i, 3] = h + omega * dt
-            n = self._odometry.normal(word[i], tick, np.arange(2))
-            odometry[i] = (float(v * dt * (1 + self.sigma * n[0])), float(omega * dt * (1 + self.sigma * n[1])))
+            # Counter-based draws: the third is drawn only with a drift, and the first two are
+            # the same either way.
+            n = self._odometry.normal(word[i], tick, np.arange(3 if self.drift else 2))
+            turn = omega * dt * (1 + self.sigma * n[1])
+            if self.drift:
+                turn += self.drift * abs(v * dt) * n[2]
+            odometry[i] = (float(v * dt * (1 + self.sigma * n[0])), float(turn))
         return odometry, moved, clamped

@@ -47,7 +47,7 @@ class World:
         self.message_links: Counter[tuple[str, str]] = Counter()
         motion = scenario.agent.motion
         self._motion = Motion(scenario.dt_s, motion.speed_mps, motion.turn_rate_rps, motion.odometry_sigma,
-                              Stream(scenario.seed, "odometry"))
+                              Stream(scenario.seed, "odometry"), motion.odometry_drift_rad_per_m)
         # Receiver rows are fixed; their positions change only when a robot moves.
         self._rx_start = np.concatenate([[0], np.cumsum([layout.size for layout in self.layouts])])
         self._rx_position = np.concatenate([receiver_positions(self.poses[i], l)[0] for i, l in enumerate(self.layouts)])
