@@ -8,7 +8,8 @@ import pytest
 from helpers.tools import load_tool
 
 
-@pytest.mark.parametrize("name", ["reproduce_paper", "bench_accuracy", "bench_runtime", "soak"])
+@pytest.mark.parametrize("name", ["reproduce_paper", "bench_accuracy", "bench_runtime", "soak", "bench_tracking",
+                                  "bench_cooperative"])
 def test_a_json_output_it_cannot_write_is_refused_up_front(name, tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         load_tool(name).main(["--json", str(tmp_path / "nodir" / "out.json")])
