@@ -32,7 +32,8 @@ class BeaconProgram(Program):
         super().__init__(spec)
         self.role = spec.role[-1]
         self.others = [r for r in BEACON_ROLES if r != self.role]
-        self.coordinates: tuple[float, float, float] | None = None
+        # Given coordinates (a surveyor's) are announced from the start; else the survey's, once done.
+        self.coordinates: tuple[float, float, float] | None = spec.beacons.coordinates.get(self.role)
         self.phase = "measure" if spec.beacons.survey else "serve"
         self.target = 0
         self._centre = spec.layout.centre_index

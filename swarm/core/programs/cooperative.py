@@ -4,13 +4,16 @@ beacons and neighbours together, so the beacons' frame reaches far beyond their 
 The agents stand still. Time runs in cycles: ``beacon_ticks`` ticks listening to each beacon's
 channel in turn, then ``message_ticks`` on the shared message ``channel``. Everything heard is
 averaged per sender and receiver over the whole run: the beacons' packets (whose coordinates
-they announce: ``beacons.survey = true``) and the neighbours' data messages, each of which
-carries its sender's latest estimate and covariance. At the end of every cycle an agent solves
-for its position from every anchor it has heard at least ``min_packets`` times
+they announce: ``beacons.coordinates`` or ``beacons.survey``) and the neighbours' data messages, each of which
+carries its sender's latest estimate and covariance and what it heard of each of its neighbours
+(packets and mean reading at its centre receiver): so each agent knows both directions of every
+link it is on, its own readings of a neighbour and the neighbour's readings of it, which measure
+the same distance. At the end of every cycle an agent solves for its position from every anchor
+it has heard at least ``min_packets`` times (both directions pooled)
 (:func:`swarm.core.tracking.localize_cooperatively`: each reading weighted by its noise and by
 its anchor's uncertainty); once it has a position it publishes it (an event says which anchors
-it used) and shares it in its own messages. Messages are sent on a fixed schedule, so that no
-two share a slot: agent ``i`` of the roster sends in slot ``i mod slots_per_tick`` of every
+it used) and shares it in its own messages. Every agent sends, with a position or not, on a fixed
+schedule, so that no two share a slot: agent ``i`` of the roster sends in slot ``i mod slots_per_tick`` of every
 tick ``t`` with ``t mod P = i div slots_per_tick``, ``P = ceil(agents / slots_per_tick)``.
 
 Only the centre receiver is used (an agent standing still does not know its heading), and the
@@ -33,24 +36,38 @@ from swarm.core.scenario import signal_model
 from swarm.core.tracking import localize_cooperatively
 
 METHOD = "cooperative"
-#: A shared estimate: x, y (m) and the covariance's xx, xy, yy (m^2), little-endian float64.
+#: A shared estimate: x, y (m) and the covariance's xx, xy, yy (m^2), little-endian float64; all
+#: NaN from an agent with no position yet.
 ESTIMATE = struct.Struct("<5d")
+#: What an agent heard of one neighbour, at its centre receiver: the neighbour's index in the
+#: roster, how many of its packets, and their mean reading.
+HEARD = struct.Struct("<HHd")
 #: The variance of a heading nobody estimated: uniform on [-pi, pi).
 UNKNOWN_HEADING_VARIANCE = math.pi**2 / 3.0
 
 
-def encode_estimate(position: np.ndarray, covariance: np.ndarray) -> bytes:
-    return ESTIMATE.pack(position[0], position[1], covariance[0, 0], covariance[0, 1], covariance[1, 1])
+def encode_message(estimate: tuple[np.ndarray, np.ndarray] | None, heard: list[tuple[int, int, float]]) -> bytes:
+    """An agent's message: its estimate (or NaNs) and what it heard of each neighbour."""
+    position, covariance = estimate if estimate is not None else (np.full(2, np.nan), np.full((2, 2), np.nan))
+    head = ESTIMATE.pack(position[0], position[1], covariance[0, 0], covariance[0, 1], covariance[1, 1])
+    return head + b"".join(HEARD.pack(index, min(count, 65535), mean) for index, count, mean in heard)
 
 
-def decode_estimate(payload: bytes) -> tuple[np.ndarray, np.ndarray] | None:
-    """``(position, covariance)`` of a shared estimate, None when it is none (or not finite)."""
-    if len(payload) != ESTIMATE.size:
+def decode_message(payload: bytes) -> tuple[tuple[np.ndarray, np.ndarray] | None, dict[int, tuple[int, float]]] | None:
+    """``(estimate or None, {neighbour index: (packets, mean reading)})`` of a message; None when
+    it is no such message."""
+    if len(payload) < ESTIMATE.size or (len(payload) - ESTIMATE.size) % HEARD.size:
         return None
-    x, y, xx, xy, yy = ESTIMATE.unpack(payload)
-    if not all(map(math.isfinite, (x, y, xx, xy, yy))):
-        return None
-    return np.array([x, y]), np.array([[xx, xy], [xy, yy]])
+    x, y, xx, xy, yy = ESTIMATE.unpack_from(payload)
+    estimate = None
+    if all(map(math.isfinite, (x, y, xx, xy, yy))):
+        estimate = (np.array([x, y]), np.array([[xx, xy], [xy, yy]]))
+    heard = {}
+    for offset in range(ESTIMATE.size, len(payload), HEARD.size):
+        index, count, mean = HEARD.unpack_from(payload, offset)
+        if count and math.isfinite(mean):
+            heard[index] = (count, mean)
+    return estimate, heard
 
 
 class CooperativeAgent(Program):
@@ -86,11 +103,14 @@ class CooperativeAgent(Program):
         self.model = signal_model(spec.radio, spec.beacons.tx_power)
         self.layout = spec.layout
         slots = spec.slots_per_tick
-        index = spec.agents.index(spec.id)
+        self.roster = {name: k for k, name in enumerate(spec.agents)}
+        index = self.roster[spec.id]
         self.period, self.send_phase, self.slot = math.ceil(len(spec.agents) / slots), index // slots, index % slots
         self.beacons = {r: Accumulator.empty(self.layout.size) for r in BEACON_ROLES}
         self.neighbours: dict[str, Accumulator] = {}
         self.shared: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # each neighbour's latest estimate
+        self.heard_by: dict[str, tuple[int, float]] = {}  # what each neighbour heard of this agent
+        self.index = index
         self.estimate: tuple[np.ndarray, np.ndarray] | None = None
         self._rejected = 0
 
@@ -109,8 +129,8 @@ class CooperativeAgent(Program):
         if tick <= self.committed_until and pose is None:
             return None
         transmit = ()
-        if self.estimate is not None and tick % self.period == self.send_phase:
-            transmit = (Burst.message(self.channel, encode_estimate(*self.estimate), self.slot),)
+        if tick % self.period == self.send_phase:
+            transmit = (Burst.message(self.channel, encode_message(self.estimate, self._heard()), self.slot),)
         return Action(listen=self.plan[tick % length], transmit=transmit, until=self._until(tick, transmit != ()),
                       pose=pose, events=events)
 
@@ -124,10 +144,8 @@ class CooperativeAgent(Program):
         end = tick + next((k for k in range(1, length - position) if self.plan[position + k] != self.plan[position]),
                           length - position) - 1
         end = min(end, (tick // length + 1) * length - 1)  # a fix at the end of the cycle
-        if self.estimate is not None:
-            wait = (self.send_phase - tick) % self.period or self.period
-            end = min(end, tick + wait - 1)
-        return end
+        wait = (self.send_phase - tick) % self.period or self.period
+        return min(end, tick + wait - 1)
 
     def _take(self, inbox: Inbox) -> None:
         """Average what the last tick heard: a beacon's packets, the neighbours' messages."""
@@ -138,12 +156,25 @@ class CooperativeAgent(Program):
         if inbox.channel != self.channel:
             return
         for message in inbox.messages:
-            shared = decode_estimate(message.payload)
-            if shared is None:
+            decoded = decode_message(message.payload)
+            if decoded is None or message.sender not in self.roster:
                 continue
-            self.shared[message.sender] = shared
+            estimate, heard = decoded
+            if estimate is not None:
+                self.shared[message.sender] = estimate
+            if self.index in heard:
+                self.heard_by[message.sender] = heard[self.index]
             accumulator = self.neighbours.setdefault(message.sender, Accumulator.empty(self.layout.size))
             self._rejected += accumulator.add(message.readings[None, :])
+
+    def _heard(self) -> list[tuple[int, int, float]]:
+        """What it heard of each neighbour so far, at its centre receiver, for its message."""
+        centre, out = self.layout.centre_index, []
+        for name, accumulator in sorted(self.neighbours.items()):
+            count = int(accumulator.count[centre])
+            if count:
+                out.append((self.roster[name], count, float(accumulator.total[centre] / count)))
+        return out
 
     def _within_range(self, position: np.ndarray, anchors: np.ndarray, covariances: np.ndarray) -> bool:
         """Whether every anchor it heard lies within the radio's range of ``position`` (give or
@@ -160,11 +191,16 @@ class CooperativeAgent(Program):
         candidates = [(r, a, np.asarray(a.coordinates[:2]) if a.coordinates else None, np.zeros((2, 2)))
                       for r, a in self.beacons.items()]
         if self.cooperate:
-            candidates += [(n, a, *self.shared[n]) for n, a in sorted(self.neighbours.items())]
+            candidates += [(n, a, *self.shared[n]) for n, a in sorted(self.neighbours.items()) if n in self.shared]
         for name, accumulator, position, covariance in candidates:
-            if position is None or accumulator.count[centre] < self.min_packets:
-                continue
             observation = accumulator.observation()
+            if name in self.heard_by:  # the neighbour's readings of this agent: the same distance
+                theirs, their_mean = self.heard_by[name]
+                mine = observation.count[centre]
+                mean = (observation.mean[centre] * mine + their_mean * theirs) / (mine + theirs) if mine else their_mean
+                observation.mean[centre], observation.count[centre] = mean, mine + theirs
+            if position is None or observation.count[centre] < self.min_packets:
+                continue
             names.append(name)
             anchors.append(position)
             covariances.append(covariance)

@@ -13,7 +13,8 @@ tick brought, in the order the world produced it::
 and publishes that estimate, with its covariance, ``publish_hz`` times per second. Its waypoints
 are random points of ``agent.motion.arena`` (global frame) drawn from its own random stream; it
 steers toward the current one by its own estimate, at ``speed_mps``, turning at most at the
-motors' rate. It needs the beacons' global coordinates (``beacons.survey = true``); without
+motors' rate. It needs the beacons' global coordinates (``beacons.coordinates``, or
+``beacons.survey = true``); without
 them, in the paper's robot-only setting, there is nothing to fuse readings against (the beacons
 would have to join the filter's state) and it says so at the start.
 """
@@ -90,11 +91,11 @@ class TrackingAgent(Program):
 
     def _first_fix(self, inbox: Inbox) -> Action | None:
         """Stand still and take the first fix from the beacons, then start driving."""
-        if not self.spec.beacons.survey:
+        if not self.spec.beacons.announce_coordinates:
             if inbox.tick <= self.committed_until:
                 return None
             return Action(done=True, until=FOREVER, events=(("tracking-unavailable", (
-                f"{self.spec.id}: tracking needs the beacons' coordinates (beacons.survey = true)")),))
+                f"{self.spec.id}: tracking needs the beacons' coordinates (beacons.coordinates or beacons.survey)")),))
         fix = self.listening.add(inbox)
         if inbox.tick <= self.committed_until:
             return None

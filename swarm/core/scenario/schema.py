@@ -60,6 +60,12 @@ class BeaconsConfig:
     triangle's geometry and from then on announce their global coordinates in every packet: the
     information the ``surveyed`` localizer needs.
 
+    ``coordinates`` (``{A = [x, y, z], B = ..., C = ...}``, metres) are the beacons' global
+    coordinates as a surveyor measured them before the run: the beacons announce them from the
+    first packet on, with no survey of their own (the ``surveyed`` setting with exact anchors).
+    They are given in the beacons' own frame (A at the origin, B on +x, C on the +y side); the
+    scenario checks that.
+
     ``tx_power`` is the beacons' transmit power relative to ``radio.power`` (linear). Robots
     know it, as any RSSI ranging needs its reference power, and invert their readings with it
     (``signal_model(radio, tx_power)``); data messages have their own (``messages.tx_power``).
@@ -69,6 +75,12 @@ class BeaconsConfig:
     tx_power: float = 1.0
     survey: bool = False
     survey_packets: int = 2000
+    coordinates: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+
+    @property
+    def announce_coordinates(self) -> bool:
+        """Whether the beacons' packets carry their coordinates (given, or once surveyed)."""
+        return self.survey or bool(self.coordinates)
 
 
 @dataclass(frozen=True)

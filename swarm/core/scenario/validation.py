@@ -109,6 +109,20 @@ def _check_beacons(scenario: Scenario, checks: _Checks) -> None:
     )
     checks.at_least("beacons.tx_power", beacons.tx_power, 0.0, strict=True)
     checks.at_least("beacons.survey_packets", beacons.survey_packets, 1)
+    if beacons.coordinates:
+        _check_given_coordinates(beacons.coordinates, beacons.survey, checks)
+
+
+def _check_given_coordinates(coordinates: dict, survey: bool, checks: _Checks) -> None:
+    """Surveyed coordinates given in the beacons' own frame: A at the origin, B on +x, C on +y."""
+    checks.require(not survey, "beacons.coordinates", "given coordinates need no survey: set beacons.survey = false")
+    checks.require(sorted(coordinates) == ["A", "B", "C"], "beacons.coordinates", "must give A, B and C")
+    for role, xyz in coordinates.items():
+        checks.require(all(math.isfinite(v) for v in xyz), f"beacons.coordinates.{role}", "must be finite")
+    a, b, c = (coordinates[r] for r in ("A", "B", "C"))
+    checks.require(a == (0.0, 0.0, 0.0), "beacons.coordinates.A", "A is the frame's origin: [0, 0, 0]")
+    checks.require(b[0] > 0.0 and b[1] == 0.0 and b[2] == 0.0, "beacons.coordinates.B", "B lies on +x: [d, 0, 0], d > 0")
+    checks.require(c[1] > 0.0, "beacons.coordinates.C", "C lies on the +y side: y > 0")
 
 
 def _check_agent(scenario: Scenario, checks: _Checks) -> None:
@@ -128,9 +142,9 @@ def _check_agent(scenario: Scenario, checks: _Checks) -> None:
     except PluginError as exc:
         raise ScenarioError(scenario.source, "agent.localizer", str(exc)) from None
     checks.require(
-        not needs_beacon_coordinates(localizer) or scenario.beacons.survey,
+        not needs_beacon_coordinates(localizer) or scenario.beacons.announce_coordinates,
         "agent.localizer",
-        f"{agent.localizer!r} needs the beacons' coordinates: set beacons.survey = true",
+        f"{agent.localizer!r} needs the beacons' coordinates: set beacons.survey = true (or beacons.coordinates)",
     )
     xmin, ymin, xmax, ymax = motion.arena
     checks.require(all(math.isfinite(v) for v in motion.arena), "agent.motion.arena", "must be finite")

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from swarm.core.programs.cooperative import decode_estimate, encode_estimate
+from swarm.core.programs.cooperative import decode_message, encode_message
 from swarm.core.scenario import load_scenario
 from swarm.core.sim import run_batch
 
@@ -26,17 +26,18 @@ def test_the_tracking_agent_drives_and_publishes_poses_with_covariance_at_its_ra
 
 
 def test_the_tracking_agent_says_it_needs_the_beacons_coordinates_and_stops():
-    result = run_batch(load_scenario("tracking", ["beacons.survey=false", 'agent.localizer="ml"']))
+    result = run_batch(load_scenario("tracking", ["beacons.coordinates={}", 'agent.localizer="ml"']))
     assert result.completed and not result.fixes
     assert {e["kind"] for e in result.events if e["robot"] == "r1"} == {"tracking-unavailable"}
 
 
-def test_shared_estimates_round_trip_and_junk_is_no_estimate():
+def test_a_message_carries_the_estimate_and_what_its_sender_heard_and_junk_is_none():
     position, covariance = np.array([1.5, -2.25]), np.array([[0.01, 0.002], [0.002, 0.03]])
-    decoded = decode_estimate(encode_estimate(position, covariance))
-    assert np.array_equal(decoded[0], position) and np.array_equal(decoded[1], covariance)
-    assert decode_estimate(b"junk") is None
-    assert decode_estimate(encode_estimate(np.array([np.nan, 0.0]), covariance)) is None
+    estimate, heard = decode_message(encode_message((position, covariance), [(3, 120, 0.0625), (7, 40, 0.5)]))
+    assert np.array_equal(estimate[0], position) and np.array_equal(estimate[1], covariance)
+    assert heard == {3: (120, 0.0625), 7: (40, 0.5)}
+    assert decode_message(encode_message(None, [(1, 2, 0.25)])) == (None, {1: (2, 0.25)})  # no position yet
+    assert decode_message(b"junk") is None and decode_message(encode_message(None, [])[:-1]) is None
 
 
 def test_neighbours_carry_the_frame_beyond_the_beacons_range():
@@ -47,7 +48,7 @@ def test_neighbours_carry_the_frame_beyond_the_beacons_range():
     assert by_beacons < localized and len(by_beacons) <= 10 and len(localized) >= 28  # of 30
     used = [e["text"] for e in together.events if e["kind"] == "cooperative-fix"]
     assert any("used a" in text for text in used)  # some fixes used neighbours, not only A, B, C
-    assert sum(alone.links.values()) < sum(together.links.values())  # fewer agents to share a position
+    assert alone.links == together.links  # the same messages; only the solver's use of them differs
     last = {}
     for f in together.fixes:
         last[f.robot] = f
