@@ -50,10 +50,11 @@ BUILTIN_AGENT = "swarm.core.programs.agent:AgentProgram"
 
 
 class Trace:
-    """Every tick's truth (global frame) and, per robot, the beacon it heard and how many
-    packets per receiver (an ``observe`` of :func:`run_batch`)."""
+    """Every tick's truth (global frame) and, per robot, the channel it heard and how many
+    packets per receiver of the beacon on it (an ``observe`` of :func:`run_batch`)."""
 
-    def __init__(self) -> None:
+    def __init__(self, beacon_channels: dict[str, int]) -> None:
+        self.role_of = {channel: role for role, channel in beacon_channels.items()}
         self.truth: list[np.ndarray] = []
         self.heard: list[dict[str, tuple[int, np.ndarray]]] = []
 
@@ -62,12 +63,9 @@ class Trace:
         self.heard.append({rid: (inbox.channel, inbox.mean(role=self.role_of.get(inbox.channel, "-"))[1])
                            for rid, inbox in inboxes.items()})
 
-    role_of: dict[int, str] = {}
-
 
 def run_traced(scenario):
-    trace = Trace()
-    trace.role_of = {channel: role for role, channel in scenario.beacon_channels.items()}
+    trace = Trace(scenario.beacon_channels)
     return run_batch(scenario, observe=trace), trace
 
 
@@ -81,7 +79,7 @@ def increments_of(poses: np.ndarray) -> np.ndarray:
 
 def predicted_bounds(scenario, trace: Trace, robot: int, rid: str, start: int, ticks: list[int]) -> np.ndarray:
     """The predicted PCRLB (3 x 3) of robot ``rid`` at each of ``ticks`` (module docstring)."""
-    spec_layout = scenario.layout_of(scenario.robots[robot])
+    layout = scenario.layout_of(scenario.robots[robot])
     model = signal_model(scenario.radio, scenario.beacons.tx_power)
     motion = scenario.agent.motion
     noise = OdometryNoise(motion.odometry_sigma, motion.odometry_sigma, motion.odometry_drift_rad_per_m)
@@ -94,10 +92,11 @@ def predicted_bounds(scenario, trace: Trace, robot: int, rid: str, start: int, t
         channel, packets = trace.heard[t + 1][rid] if t + 1 < len(trace.heard) else (-1, None)
         role = trace.role_of.get(channel)
         heard.append([] if role is None else [(trace.truth[t][beacons[role]][:2], packets)])
-    k = scenario.agent.packets_per_source
-    prior = sum(measurement_information(poses[0], trace.truth[start][beacons[r]][:2], np.full(spec_layout.size, k),
-                                        spec_layout, model) for r in BEACON_ROLES)
-    filtered = trajectory_pcrlb(poses, increments, heard, spec_layout, model, noise, prior)
+    # The first fix: K packets of each beacon at every receiver, standing at the start.
+    first = np.full(layout.size, scenario.agent.packets_per_source)
+    prior = sum(measurement_information(poses[0], trace.truth[start][beacons[r]][:2], first, layout, model)
+                for r in BEACON_ROLES)
+    filtered = trajectory_pcrlb(poses, increments, heard, layout, model, noise, prior)
     out = []
     for t in ticks:  # the pose published at t predicts from the readings up to t - 1
         k = t - start

@@ -32,9 +32,9 @@ def test_bad_input_is_rejected_counted_and_changes_nothing(swarm_launch, bus_to)
         "unknown-robot": (keys.reply("zz"), codec.encode_reply(Reply("zz", 5))),
         "stale-tick": (keys.reply("r1"), reply),  # tick 0, long past
         "mismatch": (keys.tx(1, "A"), codec.encode_burst("r2", 5, 0, Burst(1, (0,), "beacon", "A"))),
-        # On r2's own keys, but as beacon A, or chatter carrying B's coordinates.
+        # On r2's own keys, but as beacon A, or a data message carrying B's coordinates.
         "impersonation": (keys.tx(1, "r2"), codec.encode_burst("r2", 5, 0, Burst(1, (0,), "beacon", "A"))),
-        "impersonation ": (keys.tx(2, "r2"), codec.encode_burst("r2", 5, 0, Burst(2, (0,), "chatter", "B", (9.0, 9.0, 0.0)))),
+        "impersonation ": (keys.tx(2, "r2"), codec.encode_burst("r2", 5, 0, Burst(2, (0,), "message", "B", (9.0, 9.0, 0.0), payload=b""))),
         "field": (keys.tx(1, "r2"), codec.encode_burst("r2", 5, 0, Burst(1, (0,), "jammer"))),
         # A fix no reply counted, of a tick long past: the medium, which scores fixes, has no
         # truth kept for it. And an acknowledgement on the launcher's key in the recorder's name.

@@ -80,22 +80,27 @@ class ProgramHost:
     def step(self, inbox: Inbox) -> Step:
         """Step the program on ``inbox``; the reply for tick ``inbox.tick``."""
         tick = inbox.tick
-        if inbox.lost:  # a change of membership cancels every commitment (the medium's rule)
-            self.standing = None
+        # A change of membership cancels every commitment (the medium's rule): the program may
+        # act anew this tick, and an action that repeats the last one stands as it did.
+        cancelled = bool(inbox.lost)
+        if cancelled:
             self._tell(-1)
         action = self.program.step(inbox)
         standing = self.standing
-        if action is None:
+        if action is None or (type(action) is Action and action.keep):
             if standing is not None:
-                return Step(self._again(standing, tick))
-            action = Action()
+                again = self._again(standing, tick)
+                if cancelled:
+                    self._tell(again.committed_until)
+                if action is None:
+                    return Step(again)
+                return Step(again, self._pose(action.pose, tick), self._events(action.events))
+            action = Action() if action is None else Action(pose=action.pose, events=action.events)
         elif type(action) is not Action:
             self._refuse("bad-action", f"step returned {type(action).__name__}, not an Action")
             action = Action()
-        if action.keep and standing is not None:
-            return Step(self._again(standing, tick), self._pose(action.pose, tick), self._events(action.events))
         reply = self._reply(action, tick)
-        if standing is not None and standing.committed_until >= tick and not reply.acts_as(standing):
+        if not cancelled and standing is not None and standing.committed_until >= tick and not reply.acts_as(standing):
             self._refuse("broken-commitment", f"tick {tick} changes the action committed until tick {standing.until}")
             reply = self._again(standing, tick)
         self.standing, self.done = reply, reply.done

@@ -196,3 +196,26 @@ def test_the_benchmarks_user_agent_on_the_public_api_gives_the_built_in_agents_f
     builtin = run_batch(load_scenario(overrides=static)).fixes
     user = run_batch(load_scenario(overrides=[*static, f'agent.program="{path}:StaticAgent"'])).fixes
     assert len(builtin) == 2 * (400 // 30) and [f.to_dict() for f in user] == [f.to_dict() for f in builtin]
+
+
+def test_a_change_of_membership_frees_the_program_to_react_and_none_still_repeats_its_action():
+    class Listening(swarm.Program):
+        def __init__(self, spec, react: bool):
+            super().__init__(spec)
+            self.react, self.seen = react, []
+
+        def step(self, inbox):
+            self.seen.append(self.committed_until)
+            if inbox.tick == 0:
+                return Action(listen=1, until=10)
+            if inbox.lost and self.react:
+                return Action(listen=2)
+            return None
+
+    spec = robot_spec(load_scenario(), "r1")
+    for react, channels in ((False, [1, 1, 1]), (True, [1, 2, 2])):
+        program = Listening(spec, react)
+        h = ProgramHost(spec, program)
+        steps = [h.step(Inbox(0)), h.step(Inbox(1)), h.step(Inbox(2, lost=("r2",))), h.step(Inbox(3))]
+        assert [s.reply.channel for s in steps[1:]] == channels and h.refused == {}
+        assert program.seen == [-1, 10, -1, 10 if not react else 2]  # -1: free to act on the lost tick

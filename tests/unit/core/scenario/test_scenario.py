@@ -17,6 +17,7 @@ from swarm.core.scenario import (
     AgentConfig,
     BeaconsConfig,
     ChatterConfig,
+    MessagesConfig,
     MotionConfig,
     RadioConfig,
     RobotConfig,
@@ -436,7 +437,8 @@ def key_paths(tp, prefix=()):
             continue
         path = (*prefix, f.name)
         paths.append(path)
-        sub = {"radio": RadioConfig, "beacons": BeaconsConfig, "agent": AgentConfig, "motion": MotionConfig, "chatter": ChatterConfig}.get(f.name)
+        sub = {"radio": RadioConfig, "beacons": BeaconsConfig, "agent": AgentConfig, "motion": MotionConfig, "chatter": ChatterConfig,
+               "messages": MessagesConfig}.get(f.name)
         if sub is not None and is_dataclass(sub):
             paths += key_paths(sub, path)
     return paths
