@@ -48,12 +48,15 @@ from swarm.runtime.process import STOP_GRACE_S, die_with_parent
 
 def preload() -> None:
     """Import what every robot runs, once, before the first fork: the process table, the robot
-    process and the default localizer (another one loads in the robot that uses it)."""
+    process, the built-in programs and the default localizer, found as every localizer is (the
+    installed entry points, read once here; another localizer loads in the robot that uses it).
+    Each forked robot then shares these pages instead of making its own."""
     from swarm import processes  # noqa: F401
     from services import robot  # noqa: F401
-    from swarm.core.estimators import get_estimator
+    from swarm.core.plugins import load_localizer
+    from swarm.core.programs import AgentProgram, BeaconProgram  # noqa: F401
 
-    get_estimator("paper")
+    load_localizer("paper")
 
 
 def serve_spawner() -> int:

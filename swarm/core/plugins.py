@@ -15,6 +15,7 @@ checks add the file and the key path (``agent.program: cannot import 'nosuch_mod
 
 from __future__ import annotations
 
+import functools
 import importlib
 import importlib.util
 import inspect
@@ -117,15 +118,22 @@ def load_localizer(name: str):
 
 
 def _entry_point(name: str) -> str:
-    from importlib.metadata import entry_points  # here: reading the installed metadata takes a while
-
-    for entry in entry_points(group=LOCALIZER_GROUP):
-        if entry.name == name:
-            return entry.value
+    installed = installed_localizers()
+    if name in installed:
+        return installed[name]
     if name in BUILTIN_LOCALIZERS:
         return BUILTIN_LOCALIZERS[name]
-    known = sorted({*BUILTIN_LOCALIZERS, *(e.name for e in entry_points(group=LOCALIZER_GROUP))})
+    known = sorted({*BUILTIN_LOCALIZERS, *installed})
     raise PluginError(f"unknown localizer {name!r}; known: {', '.join(known)} (or 'package.module:function')")
+
+
+@functools.cache
+def installed_localizers() -> dict[str, str]:
+    """The localizers installed packages declare (:data:`LOCALIZER_GROUP`), name -> reference;
+    read once per process (a robot forked from the spawner inherits what it read)."""
+    from importlib.metadata import entry_points  # here: reading the installed metadata takes a while
+
+    return {entry.name: entry.value for entry in entry_points(group=LOCALIZER_GROUP)}
 
 
 def needs_beacon_coordinates(localizer) -> bool:

@@ -178,8 +178,14 @@ def test_localizers_are_found_by_module_function_and_by_entry_point(monkeypatch)
         return [*found, mine] if selection.get("group") == plugins.LOCALIZER_GROUP else found
 
     monkeypatch.setattr(importlib.metadata, "entry_points", with_mine)
-    assert plugins.load_localizer("nearest") is plugins.load_localizer("helpers.programs:nearest_beacon")
-    assert load_scenario(overrides=['agent.localizer="nearest"', "beacons.survey=true"]).agent.localizer == "nearest"
+    plugins.installed_localizers.cache_clear()  # read once per process: read them again
+    try:
+        assert plugins.load_localizer("nearest") is plugins.load_localizer("helpers.programs:nearest_beacon")
+        assert load_scenario(overrides=['agent.localizer="nearest"', "beacons.survey=true"]).agent.localizer == "nearest"
+    finally:
+        monkeypatch.undo()
+        plugins.installed_localizers.cache_clear()
+    assert "nearest" not in plugins.installed_localizers()
 
 
 def test_the_built_in_localizers_are_entry_points_of_the_installed_package():
