@@ -48,9 +48,9 @@ from swarm.runtime.process import STOP_GRACE_S, die_with_parent
 
 def preload() -> None:
     """Import what every robot runs, once, before the first fork: the process table, the robot
-    process, the built-in programs and the default localizer, found as every localizer is (the
-    installed entry points, read once here; another localizer loads in the robot that uses it).
-    Each forked robot then shares these pages instead of making its own."""
+    process, the built-in programs and the default localizer, found as every localizer is
+    (another one loads in the robot that uses it). Each forked robot then shares these pages
+    instead of making its own."""
     from swarm import processes  # noqa: F401
     from services import robot  # noqa: F401
     from swarm.core.plugins import load_localizer

@@ -3,8 +3,8 @@
 A reference is ``"package.module:Name"`` (imported like any module) or
 ``"path/to/file.py:Name"`` (a file, relative to the scenario's folder until
 :func:`absolute_reference` makes it absolute). A localizer may also be a bare name: one of the
-entry points of the group :data:`LOCALIZER_GROUP` that installed packages declare, which is how
-the built-in ``paper``, ``ml`` and ``surveyed`` are found too::
+entry points of the group :data:`LOCALIZER_GROUP` that installed packages declare, as this package
+declares the built-in ``paper``, ``ml`` and ``surveyed`` (their names are reserved)::
 
     [project.entry-points."rssi_swarm.localizers"]
     my-localizer = "my_package.localize:estimate"
@@ -26,8 +26,8 @@ from typing import Any
 
 #: The entry point group installed packages add localizers to.
 LOCALIZER_GROUP = "rssi_swarm.localizers"
-#: The localizers this package ships, and where each is when the package's own entry points are
-#: not installed (a source tree on ``sys.path``): the same ``module:function`` form.
+#: The localizers this package ships, as its entry points declare them (pyproject.toml): the
+#: same ``module:function`` form, known without reading the installed metadata.
 BUILTIN_LOCALIZERS = {name: f"swarm.core.estimators.{name}:estimate" for name in ("paper", "ml", "surveyed")}
 
 
@@ -118,11 +118,14 @@ def load_localizer(name: str):
 
 
 def _entry_point(name: str) -> str:
+    # The built-ins' names are reserved, and their entry points are known without reading the
+    # installed metadata: importlib.metadata pulls in zipfile, shutil, tempfile and email, 2 MiB
+    # in every robot process that runs a built-in localizer.
+    if name in BUILTIN_LOCALIZERS:
+        return BUILTIN_LOCALIZERS[name]
     installed = installed_localizers()
     if name in installed:
         return installed[name]
-    if name in BUILTIN_LOCALIZERS:
-        return BUILTIN_LOCALIZERS[name]
     known = sorted({*BUILTIN_LOCALIZERS, *installed})
     raise PluginError(f"unknown localizer {name!r}; known: {', '.join(known)} (or 'package.module:function')")
 
