@@ -160,7 +160,12 @@ class ProgramHost:
         return (v, omega)
 
     def _bursts(self, transmit) -> tuple[Burst, ...]:
+        if type(transmit) is Burst:  # one burst, not in a tuple
+            transmit = (transmit,)
         if not transmit:
+            return ()
+        if not isinstance(transmit, (tuple, list)):
+            self._refuse("bad-transmission", f"transmit={transmit!r}: not a tuple of Bursts")
             return ()
         kept, used = [], set()
         limit, slots_per_tick = self.spec.messages.max_bytes, self.spec.slots_per_tick
@@ -201,6 +206,9 @@ class ProgramHost:
 
     def _events(self, events) -> tuple[tuple[str, str], ...]:
         if not events:
+            return ()
+        if not isinstance(events, (tuple, list)):
+            self._refuse("bad-action", f"events={events!r}: not (kind, text) pairs")
             return ()
         good = tuple(tuple(e) for e in events
                      if isinstance(e, (tuple, list)) and len(e) == 2 and all(isinstance(x, str) for x in e))

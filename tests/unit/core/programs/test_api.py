@@ -225,3 +225,20 @@ def test_a_change_of_membership_frees_the_program_to_react_and_none_still_repeat
         steps = [h.step(Inbox(0)), h.step(Inbox(1)), h.step(Inbox(2, lost=("r2",))), h.step(Inbox(3))]
         assert [s.reply.channel for s in steps[1:]] == channels and h.refused == {}
         assert program.seen == [-1, 10, -1, 10 if not react else 2]  # -1: free to act on the lost tick
+
+
+def test_an_action_of_the_wrong_shapes_is_refused_in_parts_never_a_crash():
+    class Sloppy(swarm.Program):
+        def step(self, inbox):
+            return [
+                Action(transmit=swarm.Burst.message(1, b"one")),  # one burst, not a tuple: taken
+                Action(transmit=42), Action(events="text"), Action(drive="fast"), Action(until=1.5),
+                Action(listen=True), Action(pose="here"),
+            ][inbox.tick]
+
+    spec = robot_spec(load_scenario(), "r1")
+    h = ProgramHost(spec, Sloppy(spec))
+    steps = [h.step(Inbox(k)) for k in range(7)]
+    assert steps[0].reply.bursts == (swarm.Burst.message(1, b"one"),)
+    assert h.refused == {"bad-transmission": 1, "bad-action": 3, "unknown-channel": 1, "bad-pose": 1}
+    assert steps[6].pose.fix.reason == "not-converged"  # published as a failed fix, with the reason
