@@ -125,7 +125,7 @@ def _batch(args) -> int:
 
     scenario = load_scenario(args.scenario, args.overrides)
     result = run_batch(scenario)
-    print(format_table(per_robot_table(result.fixes)))
+    print(format_table(per_robot_table(result.fixes)) if result.fixes else "swarm: no robot published a pose")
     for robot, text in result.failed.items():
         print(f"swarm: robot {robot}'s program failed:\n{text.rstrip()}", file=sys.stderr)
     for robot, counts in result.refused.items():

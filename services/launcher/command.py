@@ -117,7 +117,8 @@ def _announce(launcher: Launcher, out) -> None:
 
 def _print_outcome(launcher: Launcher, summary: dict, out) -> None:
     """The per-robot table, how the run ended, and each process that crashed, with its log."""
-    print(format_table(summary["per_robot"]), file=out)
+    # A swarm of programs that publish no pose (a relay) has no table to show.
+    print(format_table(summary["per_robot"]) if summary["per_robot"] else "swarm: no robot published a pose", file=out)
     why = f" ({summary['detail']})" if summary["state"] != "finished" and summary.get("detail") else ""
     print(f"swarm: {summary['state']}{why} after {summary['ticks']} ticks ({summary['sim_time_s']:.2f} s sim) "
           f"in {summary['wall_time_s']:.1f} s wall; {len(launcher.children)} processes; "
