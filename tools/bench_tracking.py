@@ -41,8 +41,8 @@ from swarm.core.estimators import BEACON_ROLES  # noqa: E402
 from swarm.core.geometry import wrap_angle  # noqa: E402
 from swarm.core.scenario import load_scenario, signal_model  # noqa: E402
 from swarm.core.sim import run_batch  # noqa: E402
-from swarm.core.tracking import OdometryNoise, information_step, jacobians, measurement_information  # noqa: E402
-from swarm.core.tracking.pcrlb import bound_of, trajectory_pcrlb  # noqa: E402
+from swarm.core.tracking import OdometryNoise, jacobians, measurement_information  # noqa: E402
+from swarm.core.tracking.pcrlb import trajectory_pcrlb  # noqa: E402
 from swarm.runtime.process import output_path  # noqa: E402
 
 SIGMAS = (0.1, 0.2, 0.3)
@@ -98,11 +98,10 @@ def predicted_bounds(scenario, trace: Trace, robot: int, rid: str, start: int, t
                 for r in BEACON_ROLES)
     filtered = trajectory_pcrlb(poses, increments, heard, layout, model, noise, prior)
     out = []
-    for t in ticks:  # the pose published at t predicts from the readings up to t - 1
-        k = t - start
-        f, g = jacobians(poses[k - 1], increments[k - 1])
-        q = g @ noise.increment_covariance(increments[k - 1]) @ g.T
-        out.append(bound_of(information_step(np.linalg.inv(filtered[k - 1]), f, q, np.zeros((3, 3)))))
+    for t in ticks:  # the pose published at t predicts from the readings up to t - 1:
+        k = t - start  # (Q + F J^-1 F^T)^-1 is the information of that prediction, so its bound is
+        f, g = jacobians(poses[k - 1], increments[k - 1])  # Q + F B F^T, B the filtering bound at k - 1
+        out.append(g @ noise.increment_covariance(increments[k - 1]) @ g.T + f @ filtered[k - 1] @ f.T)
     return np.array(out)
 
 
