@@ -117,7 +117,11 @@ def test_the_medium_scores_every_fix_once_before_its_final_status_and_as_the_sum
     later = {k for k, f in fixes.items() if f["tick"] >= listened_from}
     assert later, "the run was over before this test listened"
     assert later <= set(received)
-    assert final["held"] == dict(scored.counts)  # nothing came after the final status
+    # Nothing came after the final status: after the last one, since a record a consumer missed
+    # is sent again and then the final status once more (swarm.wire.protocol); under load a
+    # record can be among those sent again.
+    last_final = [s for s in statuses if s["state"] in END_STATES][-1]
+    assert last_final["held"] == dict(scored.counts)
 
 
 def _start(stack: ExitStack, log, *args: str) -> subprocess.Popen:
